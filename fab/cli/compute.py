@@ -1,0 +1,168 @@
+"""``multilayer compute MESH --out DIR``: a textured mesh to a stack folder (DESIGN 3, 4).
+
+Loads the mesh, places it (view direction, uniform scale to the tile), runs the surface pipeline
+layer by layer with progress on stderr, writes the stack folder atomically and ends with a
+summary. Exit codes: 0 done; 2 bad input (mesh, tile profile, arguments), nothing written.
+"""
+
+from __future__ import annotations
+
+import argparse
+import hashlib
+import math
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["add_parser", "run"]
+
+
+def add_parser(subparsers) -> argparse.ArgumentParser:
+    from fab.projection import PROJECTIONS, ProjectionOptions
+
+    defaults = ProjectionOptions()
+    p = subparsers.add_parser(
+        "compute", help="turn a textured mesh into a stack of layer images",
+        description="Turn a textured mesh (OBJ+MTL, PLY, GLB/glTF, STL) into a multilayer stack "
+                    "folder: stack.json plus one RGBA PNG per layer, front to back.")
+    p.add_argument("mesh", help="the model file")
+    p.add_argument("--out", required=True, help="stack folder to write (replaced atomically)")
+    p.add_argument("--method", choices=sorted(PROJECTIONS), default="mean-view",
+                   help="projection method (default: mean-view; the others are the paper's baselines)")
+    p.add_argument("--layers", type=int, default=9, help="number of layers / tiles (default 9)")
+    p.add_argument("--tile", default="borosilicate-4in", help="tile profile id or .toml path (default borosilicate-4in)")
+    res = p.add_mutually_exclusive_group()
+    res.add_argument("--resolution", type=int, help="pixels on the tile's long side (default 1024)")
+    res.add_argument("--dpi", type=float, help="pixels per inch instead of --resolution")
+    p.add_argument("--view", default="+z",
+                   help="principal view: the side the viewer stands on (+z, -x, ...), or rotations "
+                        "'RX,RY,RZ' in degrees, or '+x:RX,RY,RZ' (default +z)")
+    p.add_argument("--theta-max", type=float, dest="theta_max",
+                   help="viewing-cone half angle inside the medium, degrees (default: the tile's critical angle)")
+    p.add_argument("--no-graphcut", action="store_true", help="skip the min-cut (plain nearest-boundary split)")
+    p.add_argument("--cut-weight", type=float, default=defaults.cut_weight,
+                   help=f"weight of saliency edges against depth in the min-cut (default {defaults.cut_weight})")
+    p.add_argument("--no-shadow-correction", action="store_true", help="do not divide by ambient occlusion")
+    p.add_argument("--no-absorption", action="store_true", help="do not compensate the medium's absorption")
+    p.add_argument("--compress-layers", type=int, default=3,
+                   help="front layers whose gamut is compressed to the next one's (default 3, the paper's)")
+    p.add_argument("--bake", choices=["none", "ambient"], default="none",
+                   help="bake lighting into the colour: 'ambient' multiplies by mesh ambient occlusion")
+    p.add_argument("--quiet", action="store_true", help="no progress output")
+    p.set_defaults(func=run)
+    return p
+
+
+class _Progress:
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.start = time.perf_counter()
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        width = 24
+        filled = int(round(width * done / total))
+        bar = "#" * filled + "-" * (width - filled)
+        end = "\n" if done == total else ""
+        sys.stderr.write(f"\r{stage:>10} [{bar}] layer {done}/{total}  {time.perf_counter() - self.start:6.1f} s{end}")
+        sys.stderr.flush()
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            sys.stderr.write(text + "\n")
+
+
+def _sha256(path: Path) -> str:
+    h = hashlib.sha256()
+    with open(path, "rb") as fh:
+        for block in iter(lambda: fh.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
+
+
+def run(args: argparse.Namespace) -> int:
+    from fab.absorption import AirlightModel
+    from fab.exchange.mesh_files import MeshLoadError, load_mesh
+    from fab.exchange.stack_folder import write_stack
+    from fab.pipeline import SurfaceOptions, compute_surface_layers
+    from fab.placement import ViewSpecError, parse_view, place_model
+    from fab.projection import Geometry, ProjectionOptions
+    from fab.stack import Stack
+    from profiles import ProfileError, load_tile
+
+    progress = _Progress(args.quiet)
+    started = time.perf_counter()
+    try:
+        if args.layers < 1:
+            raise ValueError(f"--layers must be at least 1, got {args.layers}")
+        tile = load_tile(args.tile)
+        rotation = parse_view(args.view)
+        theta = tile.critical_angle_deg if args.theta_max is None else float(args.theta_max)
+        if not 0 < theta < 90:
+            raise ValueError(f"--theta-max must be between 0 and 90 degrees, got {theta}")
+        if args.compress_layers < 0:
+            raise ValueError("--compress-layers must be >= 0")
+        t0 = time.perf_counter()
+        mesh = load_mesh(args.mesh)
+        load_seconds = time.perf_counter() - t0
+    except (ProfileError, ViewSpecError, MeshLoadError, ValueError) as exc:
+        print(f"multilayer compute: error: {exc}", file=sys.stderr)
+        return 2
+    for warning in mesh.warnings:
+        progress.say(f"warning: {args.mesh}: {warning}")
+    if args.bake == "ambient":
+        from fab.bake import bake_ambient_occlusion
+
+        t0 = time.perf_counter()
+        mesh = bake_ambient_occlusion(mesh)
+        progress.say(f"baked ambient occlusion in {time.perf_counter() - t0:.1f} s")
+    placement = place_model(mesh.vertices, rotation, width_mm=tile.width_mm, height_mm=tile.height_mm,
+                            margin_mm=tile.margin_mm, spacing_mm=tile.layer_spacing_mm, layers=args.layers,
+                            resolution_px=args.resolution, dpi=args.dpi)
+    geometry = Geometry(placement.height_px, placement.width_px, placement.pixel_pitch_mm, placement.z_mm,
+                        placement.spacing_mm, math.radians(theta))
+    absorption = not args.no_absorption
+    if absorption and not tile.airlight.calibrated:
+        progress.say(f"warning: tile {tile.id} is not calibrated: absorption uses its nominal airlight "
+                     f"parameters ({tile.airlight.source}); run 'multilayer calibrate' for measured ones")
+    options = SurfaceOptions(
+        method=args.method,
+        projection=ProjectionOptions(graphcut=not args.no_graphcut, cut_weight=args.cut_weight),
+        shadow_correction=not args.no_shadow_correction,
+        absorption=absorption, airlight=AirlightModel.from_profile(tile.airlight),
+        compress_layers=args.compress_layers)
+    progress.say(f"{Path(args.mesh).name}: {len(mesh.faces)} faces -> {args.layers} layers of "
+                 f"{placement.width_px} x {placement.height_px} px on {tile.id} "
+                 f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "
+                 f"theta_max {theta:.1f} deg, method {args.method})")
+    result = compute_surface_layers(mesh.transformed(placement.model_to_stack), geometry, options, progress)
+    steps = options.describe()
+    steps["view"] = args.view
+    steps["bake"] = args.bake
+    if absorption:
+        steps["absorption"]["calibrated"] = tile.airlight.calibrated
+    seconds = {"load": load_seconds, **result.seconds}
+    stack = Stack(
+        kind="surface", images=result.images, z_mm=placement.z_mm, pixel_pitch_mm=placement.pixel_pitch_mm,
+        theta_max_deg=theta, tile=tile.to_manifest(), model_to_stack=placement.model_to_stack,
+        source={"file": str(Path(args.mesh)), "sha256": _sha256(Path(args.mesh))},
+        steps=steps,
+        extra={"seconds": {k: round(v, 4) for k, v in seconds.items()},
+               "scale_mm_per_unit": placement.scale,
+               "coverage_px": [int((im[..., 3] > 0).sum()) for im in result.images]})
+    t0 = time.perf_counter()
+    try:
+        write_stack(stack, args.out)
+    except OSError as exc:
+        print(f"multilayer compute: error: cannot write {args.out}: {exc}", file=sys.stderr)
+        return 1
+    seconds["write"] = time.perf_counter() - t0
+    total = time.perf_counter() - started
+    print(f"wrote {args.out}: {stack.n_layers} layers, {stack.width_px} x {stack.height_px} px "
+          f"({stack.pixel_pitch_mm * 1000:.1f} um pixels), theta_max {theta:.1f} deg, "
+          f"{sum(stack.extra['coverage_px'])} printed pixels")
+    print("seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in seconds.items()) + f"; total {total:.2f}")
+    return 0

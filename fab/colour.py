@@ -1,0 +1,46 @@
+"""sRGB transfer function and colour-difference helpers (vectorised over any shape).
+
+The pipeline works in linear RGB; layer images are stored as 8-bit sRGB. The transfer function is
+the IEC 61966-2-1 piecewise curve, written out here because it sits on every hot path (the
+colour-science equivalent is used by the tests as the independent reference).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+__all__ = ["srgb_to_linear", "linear_to_srgb", "to_uint8", "from_uint8", "delta_e_2000"]
+
+
+def srgb_to_linear(c: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] to linear light in [0, 1] (any shape, float32 out)."""
+    c = np.asarray(c, dtype=np.float32)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def linear_to_srgb(c: np.ndarray) -> np.ndarray:
+    """Linear light in [0, 1] to sRGB-encoded values in [0, 1] (clipped, float32 out)."""
+    c = np.clip(np.asarray(c, dtype=np.float32), 0.0, 1.0)
+    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
+
+
+def to_uint8(c: np.ndarray) -> np.ndarray:
+    """[0, 1] floats to uint8 with rounding."""
+    return np.clip(np.rint(np.asarray(c) * 255.0), 0, 255).astype(np.uint8)
+
+
+def from_uint8(c: np.ndarray) -> np.ndarray:
+    """uint8 to [0, 1] float32."""
+    return np.asarray(c, dtype=np.float32) / 255.0
+
+
+def delta_e_2000(srgb_a: np.ndarray, srgb_b: np.ndarray) -> np.ndarray:
+    """CIEDE2000 between two sRGB-encoded colour arrays of shape (..., 3) in [0, 1].
+
+    Uses colour-science for the conversions (sRGB, D65) and the difference formula.
+    """
+    import colour  # deferred: colour-science is slow to import
+
+    lab_a = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.asarray(srgb_a, dtype=np.float64)))
+    lab_b = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.asarray(srgb_b, dtype=np.float64)))
+    return colour.delta_E(lab_a, lab_b, method="CIE 2000")

@@ -1,0 +1,2 @@
+"""File formats: reading meshes, reading and writing stack folders. The only part of ``fab`` that
+touches files."""

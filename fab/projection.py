@@ -1,0 +1,309 @@
+"""Projecting the surface onto the layers: the mean-view method and the paper's baselines.
+
+Each method returns, per layer, a coverage (alpha in [0, 1]) and a linear-RGB albedo image;
+corrections (shadow, absorption) come afterwards in :mod:`fab.pipeline`. Methods are registered
+by name in :data:`PROJECTIONS` so the command line and the benchmarks choose them the same way.
+
+Methods
+-------
+``mean-view``
+    The paper's method (3.1.2-3.1.3): front to back, the flattened occluder gives the mean visible
+    view direction per pixel; the line along it picks the nearest front-facing surface point; a
+    min-cut decides which hits stay on this layer.
+``nearest``
+    Every front-facing surface point straight behind a pixel goes to its nearest layer.
+``alpha``
+    Each point is split between the two nearest layers, with alpha falling off linearly.
+``overdraw``
+    Like ``nearest`` but every layer takes a 1.5x wider depth range (Schaufler 1998).
+"""
+
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from fab.colour import linear_to_srgb
+from fab.graphcut import cut_layer, saliency, threshold_layer
+from fab.mesh import ColoredMesh, sample_albedo
+from fab.raycast import Hits, SurfaceCaster
+from fab.surface import OcclusionPlan
+
+__all__ = ["Geometry", "ProjectionOptions", "LayerProjection", "PROJECTIONS", "project"]
+
+Progress = Callable[[str, int, int], None]
+
+
+@dataclass(frozen=True)
+class Geometry:
+    """The layer grid in stack millimetres.
+
+    Attributes
+    ----------
+    height_px, width_px : int
+    pixel_pitch_mm : float
+    z_mm : (L,) float
+    spacing_mm : float
+    theta_max_rad : float
+    """
+
+    height_px: int
+    width_px: int
+    pixel_pitch_mm: float
+    z_mm: np.ndarray
+    spacing_mm: float
+    theta_max_rad: float
+
+    @property
+    def spacing_px(self) -> float:
+        return self.spacing_mm / self.pixel_pitch_mm
+
+    def pixel_centres(self, z: float) -> np.ndarray:
+        """(H*W, 3) float64 centres of a layer's pixels at depth ``z``, row-major."""
+        p = self.pixel_pitch_mm
+        cols = (np.arange(self.width_px) + 0.5) * p
+        rows = (np.arange(self.height_px) + 0.5) * p
+        x, y = np.meshgrid(cols, rows)
+        return np.stack([x.ravel(), y.ravel(), np.full(x.size, float(z))], axis=1)
+
+
+@dataclass
+class ProjectionOptions:
+    """Parameters of the projection step (defaults chosen by measurement, see docs/method.md).
+
+    Attributes
+    ----------
+    graphcut : bool
+        Run the min-cut; False keeps the plain nearest-boundary threshold.
+    cut_weight : float
+        Weight of the saliency edges against the distance term (distance in layer spacings).
+    cut_bias : float
+        Where the cut's distance term changes sign, in spacings behind the layer (0.5: halfway to
+        the next layer, so without edges each point goes to its nearest layer; 0: the paper's
+        literal weights, every point to the first layer at or in front of it).
+    saliency_sigmas : (float, float)
+        Difference-of-Gaussians sigmas in pixels.
+    silhouette_fill : bool
+        Where the line along the mean view direction misses the mesh and no earlier layer covers
+        the pixel, fall back to the straight-on line (DESIGN 5, trap 2).
+    silhouette_clip : bool
+        Print nothing outside the model's straight-on silhouette: a line tilted along the mean
+        view direction can graze the model from a pixel just outside it, which grows the
+        silhouette seen straight on (a ghost rim).
+    """
+
+    graphcut: bool = True
+    cut_weight: float = 1.0
+    cut_bias: float = 0.5
+    saliency_sigmas: tuple[float, float] = (5.0, 1.0)
+    silhouette_fill: bool = True
+    silhouette_clip: bool = True
+
+
+@dataclass
+class LayerProjection:
+    """Result of projecting the surface onto the layers.
+
+    Attributes
+    ----------
+    alpha : (L, H, W) float32
+        Coverage per layer.
+    albedo : (L, H, W, 3) float32
+        Linear RGB, meaningful where alpha > 0.
+    seconds : dict
+        Time spent per stage.
+    stats : dict
+        Per-layer counts for the summary.
+    """
+
+    alpha: np.ndarray
+    albedo: np.ndarray
+    seconds: dict = field(default_factory=dict)
+    stats: dict = field(default_factory=dict)
+
+
+class _Clock:
+    def __init__(self):
+        self.seconds: dict[str, float] = {}
+
+    def add(self, stage: str, start: float) -> float:
+        now = time.perf_counter()
+        self.seconds[stage] = self.seconds.get(stage, 0.0) + now - start
+        return now
+
+
+def _colour(mesh: ColoredMesh, hits: Hits, sel: np.ndarray) -> np.ndarray:
+    out = np.zeros((len(hits.face), 3), np.float32)
+    if sel.any():
+        out[sel] = sample_albedo(mesh, hits.face[sel], hits.bary[sel])
+    return out
+
+
+def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: ProjectionOptions,
+                      caster: SurfaceCaster | None = None, plan: OcclusionPlan | None = None,
+                      progress: Progress | None = None) -> LayerProjection:
+    """The paper's projection, layer by layer, front to back (see module docstring)."""
+    caster = caster or SurfaceCaster(mesh)
+    H, W, L = geometry.height_px, geometry.width_px, len(geometry.z_mm)
+    clock = _Clock()
+    t0 = time.perf_counter()
+    plan = plan or OcclusionPlan((H, W), geometry.spacing_px, geometry.theta_max_rad)
+    t0 = clock.add("view directions", t0)
+    alpha = np.zeros((L, H, W), np.float32)
+    albedo = np.zeros((L, H, W, 3), np.float32)
+    occluder = np.zeros((H, W), np.float32)
+    stats = {"kept_px": [], "filled_px": []}
+    straight = np.array([0.0, 0.0, -1.0])
+    inside = np.ones(H * W, bool)
+    if options.silhouette_clip:
+        t0 = time.perf_counter()
+        front = geometry.pixel_centres(float(mesh.vertices[:, 2].min()) - 1.0)
+        inside = caster.first_hits(front, np.broadcast_to(np.array([0.0, 0.0, 1.0]), front.shape)).hit
+        t0 = clock.add("ray casting", t0)
+    for k, z in enumerate(geometry.z_mm):
+        t0 = time.perf_counter()
+        v = plan.mean_view(occluder).reshape(-1, 3)
+        toward_viewer = np.stack([v[:, 0], v[:, 1], -v[:, 2]], axis=1).astype(np.float64)
+        t0 = clock.add("view directions", t0)
+        points = geometry.pixel_centres(z)
+        # only pixels inside the straight-on silhouette can be printed: cast just those
+        cast = np.flatnonzero(inside)
+        hits = Hits.empty(H * W)
+        part = caster.nearest_facing(points[cast], toward_viewer[cast])
+        hits.face[cast], hits.t[cast], hits.bary[cast] = part.face, part.t, part.bary
+        hit = hits.hit
+        colour = _colour(mesh, hits, hit)
+        t0 = clock.add("ray casting", t0)
+        filled = np.zeros(H * W, bool)
+        if options.silhouette_fill:
+            candidates = np.flatnonzero(~hit & inside & (occluder.ravel() < 0.5))
+            if candidates.size:
+                dirs = np.broadcast_to(straight, (candidates.size, 3))
+                more = caster.nearest_facing(points[candidates], dirs)
+                use = more.hit & ((more.t / geometry.spacing_mm + options.cut_bias >= 0) | (k == L - 1))
+                idx = candidates[use]
+                hits.face[idx], hits.t[idx], hits.bary[idx] = more.face[use], more.t[use], more.bary[use]
+                colour[idx] = sample_albedo(mesh, more.face[use], more.bary[use])
+                filled[idx] = True
+                hit = hits.hit
+            t0 = clock.add("ray casting", t0)
+        hit2 = hit.reshape(H, W)
+        s = (hits.t / geometry.spacing_mm + options.cut_bias).reshape(H, W)
+        if k == L - 1:
+            keep = hit2  # nothing behind the last layer: it takes everything left
+        elif options.graphcut and options.cut_weight > 0:
+            sal = saliency(linear_to_srgb(colour.reshape(H, W, 3)), hit2, options.saliency_sigmas)
+            t0 = clock.add("saliency", t0)
+            keep = cut_layer(hit2, s, sal, options.cut_weight)
+            t0 = clock.add("graph cut", t0)
+        else:
+            keep = threshold_layer(hit2, s)
+        alpha[k] = keep
+        albedo[k] = colour.reshape(H, W, 3) * keep[..., None]
+        stats["kept_px"].append(int(keep.sum()))
+        stats["filled_px"].append(int((filled.reshape(H, W) & keep).sum()))
+        occluder = np.maximum(occluder, alpha[k])
+        if progress:
+            progress("mean-view", k + 1, L)
+    return LayerProjection(alpha, albedo, clock.seconds, stats)
+
+
+def _depth_peel(mesh: ColoredMesh, geometry: Geometry, caster: SurfaceCaster) -> tuple[list[Hits], np.ndarray]:
+    """Front-facing hits straight behind every pixel, with their depths z (mm)."""
+    lo = float(mesh.vertices[:, 2].min())
+    start = lo - 1.0 - 0.01 * caster.diagonal
+    points = geometry.pixel_centres(start)
+    peel = caster.all_facing_along(points, np.array([0.0, 0.0, 1.0]), max_hits=12)
+    return peel, np.stack([p.t + start for p in peel]) if peel else np.zeros((0, len(points)))
+
+
+def _slab_projection(mesh, geometry, caster, half_width: float, progress, name) -> LayerProjection:
+    H, W, L = geometry.height_px, geometry.width_px, len(geometry.z_mm)
+    clock = _Clock()
+    t0 = time.perf_counter()
+    peel, depth = _depth_peel(mesh, geometry, caster)
+    t0 = clock.add("ray casting", t0)
+    alpha = np.zeros((L, H * W), np.float32)
+    albedo = np.zeros((L, H * W, 3), np.float32)
+    D = geometry.spacing_mm
+    for k, z in enumerate(geometry.z_mm):
+        lo = -np.inf if k == 0 else z - half_width * D
+        hi = np.inf if k == L - 1 else z + half_width * D
+        taken = np.zeros(H * W, bool)
+        for layer, zs in zip(peel, depth):
+            sel = layer.hit & ~taken & (zs >= lo) & (zs < hi)
+            if sel.any():
+                albedo[k, sel] = sample_albedo(mesh, layer.face[sel], layer.bary[sel])
+                alpha[k, sel] = 1.0
+                taken |= sel
+        if progress:
+            progress(name, k + 1, L)
+    clock.add("projection", t0)
+    return LayerProjection(alpha.reshape(L, H, W), albedo.reshape(L, H, W, 3), clock.seconds, {})
+
+
+def project_nearest(mesh, geometry, options=None, caster=None, plan=None, progress=None):
+    """Each front-facing point straight behind a pixel to its nearest layer."""
+    return _slab_projection(mesh, geometry, caster or SurfaceCaster(mesh), 0.5, progress, "nearest")
+
+
+def project_overdraw(mesh, geometry, options=None, caster=None, plan=None, progress=None):
+    """Nearest-layer projection with a 1.5x depth range per layer (slabs overlap)."""
+    return _slab_projection(mesh, geometry, caster or SurfaceCaster(mesh), 0.75, progress, "overdraw")
+
+
+def project_alpha(mesh, geometry, options=None, caster=None, plan=None, progress=None):
+    """Each point split between its two nearest layers, alpha = 1 - |z - z_k| / D.
+
+    Per layer and pixel the frontmost point within one spacing is used; in front of the first
+    layer and behind the last, alpha is 1.
+    """
+    caster = caster or SurfaceCaster(mesh)
+    H, W, L = geometry.height_px, geometry.width_px, len(geometry.z_mm)
+    clock = _Clock()
+    t0 = time.perf_counter()
+    peel, depth = _depth_peel(mesh, geometry, caster)
+    t0 = clock.add("ray casting", t0)
+    alpha = np.zeros((L, H * W), np.float32)
+    albedo = np.zeros((L, H * W, 3), np.float32)
+    D = geometry.spacing_mm
+    for k, z in enumerate(geometry.z_mm):
+        taken = np.zeros(H * W, bool)
+        for layer, zs in zip(peel, depth):
+            rel = (zs - z) / D
+            weight = 1.0 - np.abs(rel)
+            if k == 0:
+                weight = np.where(rel < 0, 1.0, weight)
+            if k == L - 1:
+                weight = np.where(rel > 0, 1.0, weight)
+            sel = layer.hit & ~taken & (np.nan_to_num(weight, nan=0.0) > 0)
+            if sel.any():
+                albedo[k, sel] = sample_albedo(mesh, layer.face[sel], layer.bary[sel])
+                alpha[k, sel] = weight[sel]
+                taken |= sel
+        if progress:
+            progress("alpha", k + 1, L)
+    clock.add("projection", t0)
+    return LayerProjection(alpha.reshape(L, H, W), albedo.reshape(L, H, W, 3), clock.seconds, {})
+
+
+PROJECTIONS: dict[str, Callable[..., LayerProjection]] = {
+    "mean-view": project_mean_view,
+    "nearest": project_nearest,
+    "alpha": project_alpha,
+    "overdraw": project_overdraw,
+}
+
+
+def project(method: str, mesh: ColoredMesh, geometry: Geometry, options: ProjectionOptions | None = None,
+            progress: Progress | None = None, caster: SurfaceCaster | None = None,
+            plan: OcclusionPlan | None = None) -> LayerProjection:
+    """Run a projection method by name (see :data:`PROJECTIONS`)."""
+    try:
+        fn = PROJECTIONS[method]
+    except KeyError:
+        raise ValueError(f"unknown method {method!r}; choose from {', '.join(PROJECTIONS)}") from None
+    return fn(mesh, geometry, options or ProjectionOptions(), caster=caster, plan=plan, progress=progress)
