@@ -37,6 +37,7 @@ import struct
 from pathlib import Path
 
 import numpy as np
+import trimesh
 
 from fab.colour import srgb_to_linear
 from fab.mesh import ColoredMesh, Material
@@ -104,7 +105,7 @@ def _gltf_json(path: Path) -> dict:
         return {}
 
 
-def _gltf_materials(path: Path, doc: dict) -> dict[str, dict]:
+def _gltf_materials(path: Path, doc: dict, notes: list[str]) -> dict[str, dict]:
     """Material name -> {"factor": (3,) linear, "textured": bool} for uniquely named materials."""
     for image in doc.get("images", []):
         uri = image.get("uri", "")
@@ -117,13 +118,17 @@ def _gltf_materials(path: Path, doc: dict) -> dict[str, dict]:
         if name is None or names.count(name) != 1:
             continue
         pbr = mat.get("pbrMetallicRoughness", {})
+        tex = pbr.get("baseColorTexture", {})
+        if tex.get("texCoord", 0) != 0 or "KHR_texture_transform" in tex.get("extensions", {}):
+            notes.append(f"material {name!r}: texCoord/KHR_texture_transform ignored (TEXCOORD_0 "
+                         "used as is)")
         out[name] = {"factor": np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1])[:3], float),
                      "textured": "baseColorTexture" in pbr}
     return out
 
 
 # ---------------------------------------------------------------- colour conversion
-def texture_to_linear(image) -> np.ndarray:
+def _texture_to_linear(image) -> np.ndarray:
     """PIL image (any mode) -> (h, w, 3) float32 linear RGB, row 0 at the top; alpha dropped."""
     if image.mode.startswith("I;16") or image.mode in ("I", "F"):
         grey = np.asarray(image, dtype=np.float32)
@@ -149,17 +154,6 @@ def _colour_to_float(colours: np.ndarray) -> np.ndarray:
 
 
 # ---------------------------------------------------------------- one scene part
-def _scene_parts(scene):
-    """(geometry name, geometry, (4, 4) transform) for every triangle-mesh instance."""
-    import trimesh
-
-    for node in scene.graph.nodes_geometry:
-        matrix, name = scene.graph[node]
-        geometry = scene.geometry[name]
-        if isinstance(geometry, trimesh.Trimesh):
-            yield name, geometry, np.asarray(matrix, dtype=np.float64)
-
-
 def _corner_colours(geometry, faces: np.ndarray, srgb: bool) -> np.ndarray | None:
     """(F, 3, 3) linear per-corner colours from vertex/face colours, or None if there are none."""
     visual = geometry.visual
@@ -178,23 +172,20 @@ def _corner_colours(geometry, faces: np.ndarray, srgb: bool) -> np.ndarray | Non
 
 
 def _ply_raw_colours(raw: dict, n_faces: int) -> np.ndarray | None:
-    """(F, 3, 3|4) colours from trimesh's raw PLY elements, for PLYs whose colours trimesh drops
-    (UVs but no texture); vertex colours preferred over face colours, None if unusable."""
+    """(F, 3, 3) colours from trimesh's raw PLY elements, for a PLY with UVs but no texture
+    (trimesh then drops its colours); vertex colours before face colours; None if unusable."""
     def rgb(element):
-        if not all(k in element["properties"] for k in ("red", "green", "blue")):
+        if not all(k in element.get("properties", {}) for k in ("red", "green", "blue")):
             return None
         return np.column_stack([np.asarray(element["data"][k]).reshape(-1)
                                 for k in ("red", "green", "blue")])
 
-    vertex, face = rgb(raw.get("vertex", {"properties": {}})), rgb(raw.get("face", {"properties": {}}))
+    vertex, face = rgb(raw.get("vertex", {})), rgb(raw.get("face", {}))
     if vertex is not None:
         index = raw["face"]["data"]["vertex_indices"]
-        index = np.asarray(index["f1"] if getattr(index, "dtype", None) is not None
-                           and index.dtype.names else index)
+        index = np.asarray(index["f1"] if getattr(index, "dtype", np.float64).names else index)
         return vertex[index] if index.shape == (n_faces, 3) else None
-    if face is not None and len(face) == n_faces:
-        return np.repeat(face[:, None], 3, axis=1)
-    return None
+    return None if face is None or len(face) != n_faces else np.repeat(face[:, None], 3, axis=1)
 
 
 class _MaterialTable:
@@ -207,7 +198,9 @@ class _MaterialTable:
         self._textures: dict[int, np.ndarray] = {}
         self.obj_refs = _obj_texture_refs(path) if ext == ".obj" else {}
         self.ply_ref, self.ply_colours = _ply_header(path) if ext == ".ply" else (None, False)
-        self.gltf = _gltf_materials(path, _gltf_json(path)) if ext in (".glb", ".gltf") else {}
+        self.notes: list[str] = []  # warnings found while reading the file's own tables
+        gltf = ext in (".glb", ".gltf")
+        self.gltf = _gltf_materials(path, _gltf_json(path), self.notes) if gltf else {}
 
     def add(self, material: Material) -> int:
         self.materials.append(material)
@@ -221,7 +214,7 @@ class _MaterialTable:
 
     def _texture(self, image) -> np.ndarray:
         if id(image) not in self._textures:
-            tex = texture_to_linear(image)
+            tex = _texture_to_linear(image)
             if tex.size == 0:
                 raise ValueError("texture image is empty")
             self._textures[id(image)] = tex
@@ -314,14 +307,15 @@ def _convert_part(path: str, name: str, geometry, matrix, table: _MaterialTable,
 
 # ---------------------------------------------------------------- entry point
 def _read_scene(path: Path, ext: str):
-    import trimesh
-
     try:
         return trimesh.load(str(path), force="scene", process=False)
     except (UnicodeDecodeError, ImportError) as exc:  # trimesh's text-decoding fallback
         raise _fail(str(path), f"is not a valid {ext[1:].upper()} file (undecodable "
                                "binary data where text was expected)") from exc
-    except Exception as exc:  # trimesh raises anything from ValueError to IndexError
+    except IndexError as exc:  # OBJ faces beyond the vertex list fail inside trimesh
+        raise _fail(str(path), f"cannot be read as {ext[1:].upper()}: face indices out of "
+                               f"range ({exc})") from exc
+    except Exception as exc:  # trimesh raises anything from ValueError to KeyError
         raise _fail(str(path), f"cannot be read as {ext[1:].upper()} "
                                f"({type(exc).__name__}: {exc})") from exc
 
@@ -364,10 +358,13 @@ def load_mesh(path: str | os.PathLike) -> ColoredMesh:
     except OSError as exc:
         raise _fail(source, f"cannot be read ({exc})") from exc
     scene = _read_scene(path, ext)
-    warnings: list[str] = []
+    warnings: list[str] = list(table.notes)
     parts = []
-    for name, geometry, matrix in _scene_parts(scene):
-        if len(geometry.faces):
+    for node in scene.graph.nodes_geometry:
+        matrix, name = scene.graph[node]  # node transform composed down the scene graph
+        geometry = scene.geometry[name]
+        if isinstance(geometry, trimesh.Trimesh) and len(geometry.faces):
+            matrix = np.asarray(matrix, dtype=np.float64)
             parts.append(_convert_part(source, name, geometry, matrix, table, warnings))
     if not parts:
         raise _fail(source, "contains no triangles")

@@ -49,7 +49,8 @@ def glb_accessor(doc: dict, binary: bytes, index: int) -> np.ndarray:
     dtype = {5126: np.float32, 5125: np.uint32, 5123: np.uint16, 5121: np.uint8}[
         acc["componentType"]]
     width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[acc["type"]]
-    assert view.get("byteStride", width * np.dtype(dtype).itemsize) == width * np.dtype(dtype).itemsize
+    item = width * np.dtype(dtype).itemsize
+    assert view.get("byteStride", item) == item  # tightly packed (true for these files)
     start = view.get("byteOffset", 0) + acc.get("byteOffset", 0)
     return np.frombuffer(binary, dtype, acc["count"] * width, start).reshape(acc["count"], width)
 
@@ -150,7 +151,8 @@ def test_box_textured_gltf_uv_convention_against_raw_glb():
     weights = np.column_stack([1 - bary.sum(1), bary])
     guv = np.einsum("nk,nkd->nd", weights, uv[index[face]])  # glTF: row = v * height
     h, w = image.shape[:2]
-    reference = image[np.floor(guv[:, 1] * h).astype(int) % h, np.floor(guv[:, 0] * w).astype(int) % w]
+    rows = np.floor(guv[:, 1] * h).astype(int) % h  # REPEAT wrap: BoxTextured has u up to 6
+    reference = image[rows, np.floor(guv[:, 0] * w).astype(int) % w]
     got = linear_to_srgb(sample_albedo(mesh, face, bary)) * 255.0
     diff = np.abs(got - reference).max(axis=1)
     assert np.median(diff) <= 1.0 and np.percentile(diff, 90) <= 3.0
@@ -324,13 +326,13 @@ def _bad_files(tmp_path: Path) -> dict[str, tuple[Path, str]]:
     cases = {}
     for ext in ("obj", "stl", "ply", "glb"):
         (tmp_path / f"garbage.{ext}").write_bytes(garbage)
-        cases[f"garbage_{ext}"] = (tmp_path / f"garbage.{ext}", "")
+        cases[f"garbage_{ext}"] = (tmp_path / f"garbage.{ext}", ext.upper())
     (tmp_path / "empty.obj").write_bytes(b"")
     cases["empty"] = (tmp_path / "empty.obj", "empty")
     cases["no_faces"] = (write(tmp_path / "pts.obj", TRIANGLE), "no triangles")
     cases["nan"] = (write(tmp_path / "nan.obj", "v 0 0 0\nv 1 0 0\nv nan 1 0\nf 1 2 3\n"),
                     "non-finite")
-    cases["index_obj"] = (write(tmp_path / "oor.obj", TRIANGLE + "f 1 2 7\n"), "out of bounds")
+    cases["index_obj"] = (write(tmp_path / "oor.obj", TRIANGLE + "f 1 2 7\n"), "out of range")
     cases["index_ply"] = (write(tmp_path / "oor.ply", "ply\nformat ascii 1.0\nelement vertex 3\n"
                                 "property float x\nproperty float y\nproperty float z\n"
                                 "element face 2\nproperty list uchar int vertex_indices\n"
