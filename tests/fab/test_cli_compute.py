@@ -1,0 +1,90 @@
+"""``multilayer compute`` end to end: a real mesh to a stack folder, and bad input refused."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from fab.cli import main
+from fab.exchange.stack_folder import read_stack
+
+
+def test_compute_writes_a_stack_folder(tmp_path, spot_path, capsys):
+    out = tmp_path / "spot"
+    code = main(["compute", str(spot_path), "--out", str(out), "--layers", "5", "--resolution", "96",
+                 "--view", "+x", "--tile", "acrylic-100mm", "--quiet"])
+    assert code == 0
+    stack = read_stack(out)
+    assert stack.n_layers == 5 and stack.width_px == 96 and stack.height_px == 96
+    assert stack.kind == "surface"
+    assert stack.tile["id"] == "acrylic-100mm"
+    assert stack.theta_max_deg == pytest.approx(np.degrees(np.arcsin(1 / stack.tile["refractive_index"])))
+    np.testing.assert_allclose(np.diff(stack.z_mm), 3.0)
+    alpha = np.stack(stack.images)[..., 3]
+    assert set(np.unique(alpha)) <= {0, 255}  # binary coverage after the cut
+    assert alpha.any(axis=0).sum() > 200
+    data = json.loads((out / "stack.json").read_text())
+    assert data["source"]["sha256"] and data["steps"]["method"] == "mean-view"
+    assert data["steps"]["absorption"]["calibrated"] is False
+    summary = capsys.readouterr().out
+    assert "5 layers" in summary and "theta_max" in summary and "seconds:" in summary
+
+
+def test_model_to_stack_maps_the_mesh_onto_its_layers(tmp_path, spot_path):
+    """Every printed pixel lies over the model placed by model_to_stack (seen straight on)."""
+    from fab.evaluate import render_mesh
+    from fab.exchange.mesh_files import load_mesh
+
+    out = tmp_path / "s"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "4", "--resolution", "80",
+                 "--quiet", "--no-absorption", "--no-shadow-correction"]) == 0
+    stack = read_stack(out)
+    mesh = load_mesh(spot_path).transformed(stack.model_to_stack)
+    _, covered = render_mesh(mesh, stack.height_px, stack.width_px, stack.pixel_pitch_mm, 0.0, 0, 0)
+    printed = np.stack(stack.images)[..., 3].max(0) > 0
+    assert (printed & ~covered).sum() == 0
+    assert (covered & ~printed).sum() <= 0.01 * covered.sum()
+
+
+@pytest.mark.parametrize("setup,args,message", [
+    (lambda d: None, ["missing.obj"], "missing.obj"),
+    (lambda d: (d / "empty.obj").write_text(""), ["empty.obj"], "empty.obj"),
+    (lambda d: (d / "bad.stl").write_bytes(b"\x00garbage" * 10), ["bad.stl"], "bad.stl"),
+    (lambda d: None, ["SPOT", "--tile", "no-such-tile"], "no-such-tile"),
+    (lambda d: None, ["SPOT", "--view", "sideways"], "--view"),
+    (lambda d: None, ["SPOT", "--theta-max", "95"], "theta-max"),
+    (lambda d: None, ["SPOT", "--layers", "0"], "layers"),
+])
+def test_bad_input_is_refused_and_nothing_is_written(tmp_path, spot_path, capsys, setup, args, message):
+    setup(tmp_path)
+    args = [str(spot_path) if a == "SPOT" else (str(tmp_path / a) if a.endswith((".obj", ".stl")) else a)
+            for a in args]
+    out = tmp_path / "out"
+    code = main(["compute", *args, "--out", str(out), "--resolution", "32", "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert message in err and "error" in err
+    assert not out.exists()
+    assert not [p for p in os.listdir(tmp_path) if p.startswith(".out")]
+
+
+def test_bad_tile_profile_file_names_file_and_key(tmp_path, spot_path, capsys):
+    from profiles import load_tile
+
+    text = open(load_tile("acrylic-100mm").path).read().replace("thickness_mm = 3.0", "thicknes_mm = 3.0")
+    bad = tmp_path / "acrylic-typo.toml"
+    bad.write_text(text.replace('id = "acrylic-100mm"', 'id = "acrylic-typo"'))
+    code = main(["compute", str(spot_path), "--tile", str(bad), "--out", str(tmp_path / "o"), "--quiet"])
+    assert code == 2
+    err = capsys.readouterr().err
+    assert str(bad) in err and "thicknes_mm" in err
+
+
+def test_console_script_runs_as_a_module(tmp_path):
+    result = subprocess.run([sys.executable, "-m", "fab", "compute", "--help"], capture_output=True, text=True)
+    assert result.returncode == 0 and "--layers" in result.stdout
