@@ -78,7 +78,9 @@ def compensate_absorption(colour: np.ndarray, depth_mm: float, model: AirlightMo
         Linear RGB to print, in [0, 1].
     """
     lo_ref, hi_ref = visible_range(model, reference_depth_mm)
-    target = lo_ref + np.asarray(colour, np.float64) * (hi_ref - lo_ref)
     lo, hi = visible_range(model, depth_mm)
-    K = (target - lo) / (hi - lo)
-    return np.clip(K, 0.0, 1.0).astype(np.float32)
+    # K = (lo_ref + C (hi_ref - lo_ref) - lo) / (hi - lo): one scale and offset per channel
+    gain = ((hi_ref - lo_ref) / (hi - lo)).astype(np.float32)
+    offset = ((lo_ref - lo) / (hi - lo)).astype(np.float32)
+    K = np.asarray(colour, np.float32) * gain + offset
+    return np.clip(K, 0.0, 1.0, out=K)

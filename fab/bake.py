@@ -52,7 +52,7 @@ def _tangent_frames(normals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t1, t2
 
 
-def cosine_hemisphere(n_points: int, n_rays: int, rng: np.random.Generator) -> np.ndarray:
+def _cosine_hemisphere(n_points: int, n_rays: int, rng: np.random.Generator) -> np.ndarray:
     """(n_points, n_rays, 3) local directions, pdf cos(theta)/pi about +z (Malley's method)."""
     u1 = rng.random((n_points, n_rays))
     u2 = rng.random((n_points, n_rays))
@@ -103,7 +103,7 @@ def vertex_ambient_occlusion(
         idx = valid[start:start + per_batch]
         n = normals[idx]
         t1, t2 = _tangent_frames(n)
-        local = cosine_hemisphere(idx.size, n_rays, rng)
+        local = _cosine_hemisphere(idx.size, n_rays, rng)
         directions = (local[..., 0:1] * t1[:, None] + local[..., 1:2] * t2[:, None]
                       + local[..., 2:3] * n[:, None])
         origins = positions[idx] + ORIGIN_OFFSET * diagonal * n

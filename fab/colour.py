@@ -18,10 +18,26 @@ def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
 
 
+_LUT_SIZE = 1 << 14
+_LUT_X = np.linspace(0.0, 1.0, _LUT_SIZE, dtype=np.float64)
+_LUT = np.where(_LUT_X <= 0.0031308, _LUT_X * 12.92, 1.055 * _LUT_X ** (1 / 2.4) - 0.055).astype(np.float32)
+
+
 def linear_to_srgb(c: np.ndarray) -> np.ndarray:
-    """Linear light in [0, 1] to sRGB-encoded values in [0, 1] (clipped, float32 out)."""
-    c = np.clip(np.asarray(c, dtype=np.float32), 0.0, 1.0)
-    return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
+    """Linear light in [0, 1] to sRGB-encoded values in [0, 1] (clipped, float32 out).
+
+    Exact formula for small arrays; a 16384-entry table with linear interpolation for large ones
+    (error below 2e-4 near black, far below an 8-bit step elsewhere).
+    """
+    c = np.asarray(c, dtype=np.float32)
+    if c.size < 4096:
+        c = np.clip(c, 0.0, 1.0)
+        return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
+    x = np.clip(c, 0.0, 1.0) * np.float32(_LUT_SIZE - 1)
+    i = np.minimum(x.astype(np.int32), _LUT_SIZE - 2)
+    f = x - i
+    lo = _LUT[i]
+    return lo + (_LUT[i + 1] - lo) * f
 
 
 def to_uint8(c: np.ndarray) -> np.ndarray:

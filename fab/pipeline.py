@@ -139,10 +139,10 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
     t0 = time.perf_counter()
     images = []
     for k in range(colour.shape[0]):
-        rgba = np.empty(colour.shape[1:3] + (4,), np.uint8)
-        rgba[..., :3] = to_uint8(linear_to_srgb(colour[k]))
+        rgba = np.zeros(colour.shape[1:3] + (4,), np.uint8)
         rgba[..., 3] = to_uint8(proj.alpha[k])
-        rgba[rgba[..., 3] == 0, :3] = 0
+        inked = rgba[..., 3] > 0
+        rgba[inked, :3] = to_uint8(linear_to_srgb(colour[k][inked]))
         images.append(rgba)
     seconds["encoding"] = time.perf_counter() - t0
     return SurfaceResult(images, proj, seconds)

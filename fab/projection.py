@@ -93,6 +93,11 @@ class ProjectionOptions:
         Print nothing outside the model's straight-on silhouette: a line tilted along the mean
         view direction can graze the model from a pixel just outside it, which grows the
         silhouette seen straight on (a ghost rim).
+    max_reach : float or None
+        Ignore surface points farther than this many spacings from the layer along the line: a
+        line tilted far enough reaches surfaces that belong to other layers and prints them where
+        they show outside the silhouette from oblique views (ghosts). 2 measured best on Spot and
+        Bob (docs/method.md); None keeps every hit.
     """
 
     graphcut: bool = True
@@ -101,6 +106,7 @@ class ProjectionOptions:
     saliency_sigmas: tuple[float, float] = (5.0, 1.0)
     silhouette_fill: bool = True
     silhouette_clip: bool = True
+    max_reach: float | None = 2.0
 
 
 @dataclass
@@ -190,8 +196,10 @@ def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: Projection
                 filled[idx] = True
                 hit = hits.hit
             t0 = clock.add("ray casting", t0)
-        hit2 = hit.reshape(H, W)
         s = (hits.t / geometry.spacing_mm + options.cut_bias).reshape(H, W)
+        hit2 = hit.reshape(H, W)
+        if options.max_reach is not None:
+            hit2 = hit2 & (np.abs(hits.t.reshape(H, W)) <= options.max_reach * geometry.spacing_mm)
         if k == L - 1:
             keep = hit2  # nothing behind the last layer: it takes everything left
         elif options.graphcut and options.cut_weight > 0:

@@ -102,13 +102,16 @@ class OcclusionPlan:
             out[..., 2] = 1.0
             return out
         blocked = self._correlate(opacity, self._cone_fft, self._cone_fft_shape)
-        v = -blocked
-        v[..., 2] += self.cone_total
-        norm = np.linalg.norm(v, axis=-1)
+        vx = -blocked[..., 0]
+        vy = -blocked[..., 1]
+        vz = self.cone_total - blocked[..., 2]
+        norm = np.sqrt(vx * vx + vy * vy + vz * vz)
         open_ = norm > 1e-6 * self.cone_total
-        out = np.zeros(self.shape + (3,), np.float32)
-        out[..., 2] = 1.0
-        out[open_] = v[open_] / norm[open_, None]
+        scale = np.where(open_, 1.0 / np.maximum(norm, 1e-30), 0.0)
+        out = np.empty(self.shape + (3,), np.float32)
+        out[..., 0] = vx * scale
+        out[..., 1] = vy * scale
+        out[..., 2] = np.where(open_, vz * scale, 1.0)
         return out
 
     def ambient_occlusion(self, opacity: np.ndarray) -> np.ndarray:

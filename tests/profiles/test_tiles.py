@@ -287,3 +287,19 @@ def test_unknown_id():
 def test_missing_file(tmp_path):
     path = tmp_path / "nope.toml"
     assert error_of(path).startswith(f"{path.resolve()}: cannot read")
+
+
+def test_shipped_profiles_are_found_from_an_installed_package(tmp_path):
+    """Run from a folder outside the checkout, so only the installed package can answer."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "MULTILAYER_PROFILE_DIR")}
+    env["HOME"] = str(tmp_path)  # no user profiles either
+    code = ("import profiles; from profiles import list_tiles; "
+            "print(sorted(t.id for t in list_tiles()))")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, env=env, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr
+    for tile in ("acrylic-100mm", "borosilicate-4in", "leadfree-glass-6in", "polycarbonate-6in"):
+        assert tile in out.stdout

@@ -1,0 +1,19 @@
+"""sRGB transfer function against colour-science (the independent reference)."""
+
+import colour
+import numpy as np
+
+from fab.colour import linear_to_srgb, srgb_to_linear
+
+
+def test_transfer_functions_match_colour_science():
+    x = np.linspace(0, 1, 100_001)  # large: takes the table path
+    ref = colour.cctf_encoding(x, function="sRGB")
+    assert np.max(np.abs(linear_to_srgb(x) - ref)) < 3e-4
+    small = x[::1000]
+    np.testing.assert_allclose(linear_to_srgb(small), colour.cctf_encoding(small, function="sRGB"), atol=1e-6)
+    np.testing.assert_allclose(srgb_to_linear(x), colour.cctf_decoding(x, function="sRGB"), atol=1e-6)
+    # 8-bit round trip
+    levels = np.arange(256) / 255
+    back = np.rint(linear_to_srgb(np.repeat(srgb_to_linear(levels), 50)) * 255)[::50]
+    np.testing.assert_array_equal(back, np.arange(256))
