@@ -20,7 +20,7 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.exchange.mesh_files import load_mesh
 from fab.pipeline import SurfaceOptions, compute_surface_layers
-from fab.placement import parse_view, place_model
+from fab.placement import parse_view, place_on_tile
 from fab.projection import PROJECTIONS, Geometry, ProjectionOptions
 from fab.surface import mean_view_direction
 from profiles import load_tile
@@ -40,11 +40,8 @@ def run_pipeline(mesh_path: Path, view: str, method: str, args) -> tuple[dict, f
     t0 = time.perf_counter()
     mesh = load_mesh(mesh_path)
     t1 = time.perf_counter()
-    pl = place_model(mesh.vertices, parse_view(view), width_mm=tile.width_mm, height_mm=tile.height_mm,
-                     margin_mm=tile.margin_mm, spacing_mm=tile.layer_spacing_mm, layers=args.layers,
-                     resolution_px=args.resolution)
-    geometry = Geometry(pl.height_px, pl.width_px, pl.pixel_pitch_mm, pl.z_mm, pl.spacing_mm,
-                        math.radians(tile.critical_angle_deg))
+    pl = place_on_tile(mesh.vertices, parse_view(view), tile, args.layers, args.resolution)
+    geometry = Geometry.from_placement(pl, math.radians(tile.critical_angle_deg))
     placed = mesh.transformed(pl.model_to_stack)
     options = SurfaceOptions(method=method, projection=ProjectionOptions(),
                              airlight=AirlightModel.from_profile(tile.airlight))

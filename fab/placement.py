@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Placement", "parse_view", "place_model", "ViewSpecError"]
+__all__ = ["Placement", "parse_view", "place_model", "place_on_tile", "ViewSpecError"]
 
 
 class ViewSpecError(ValueError):
@@ -167,3 +167,15 @@ def place_model(vertices: np.ndarray, rotation: np.ndarray, *, width_mm: float, 
     matrix[:3, 3] = target - scale * centre  # centre is already in the rotated frame
     z = np.arange(layers, dtype=np.float64) * spacing_mm
     return Placement(matrix, width_px, height_px, pitch, z, float(spacing_mm), float(scale))
+
+
+def place_on_tile(vertices: np.ndarray, rotation: np.ndarray, tile, layers: int,
+                  resolution_px: int | None = None, dpi: float | None = None) -> Placement:
+    """:func:`place_model` with the size, margin and layer spacing of a tile profile.
+
+    ``tile`` is anything with ``width_mm``, ``height_mm``, ``margin_mm`` and ``layer_spacing_mm``
+    (a :class:`profiles.TileProfile`).
+    """
+    return place_model(vertices, rotation, width_mm=tile.width_mm, height_mm=tile.height_mm,
+                       margin_mm=tile.margin_mm, spacing_mm=tile.layer_spacing_mm, layers=layers,
+                       resolution_px=resolution_px, dpi=dpi)

@@ -61,6 +61,12 @@ class Geometry:
     def spacing_px(self) -> float:
         return self.spacing_mm / self.pixel_pitch_mm
 
+    @classmethod
+    def from_placement(cls, placement, theta_max_rad: float) -> "Geometry":
+        """The layer grid of a :class:`fab.placement.Placement` with a viewing cone."""
+        return cls(placement.height_px, placement.width_px, placement.pixel_pitch_mm, placement.z_mm,
+                   placement.spacing_mm, float(theta_max_rad))
+
     def pixel_centres(self, z: float) -> np.ndarray:
         """(H*W, 3) float64 centres of a layer's pixels at depth ``z``, row-major."""
         p = self.pixel_pitch_mm
@@ -228,47 +234,9 @@ def _depth_peel(mesh: ColoredMesh, geometry: Geometry, caster: SurfaceCaster) ->
     return peel, np.stack([p.t + start for p in peel]) if peel else np.zeros((0, len(points)))
 
 
-def _slab_projection(mesh, geometry, caster, half_width: float, progress, name) -> LayerProjection:
-    H, W, L = geometry.height_px, geometry.width_px, len(geometry.z_mm)
-    clock = _Clock()
-    t0 = time.perf_counter()
-    peel, depth = _depth_peel(mesh, geometry, caster)
-    t0 = clock.add("ray casting", t0)
-    alpha = np.zeros((L, H * W), np.float32)
-    albedo = np.zeros((L, H * W, 3), np.float32)
-    D = geometry.spacing_mm
-    for k, z in enumerate(geometry.z_mm):
-        lo = -np.inf if k == 0 else z - half_width * D
-        hi = np.inf if k == L - 1 else z + half_width * D
-        taken = np.zeros(H * W, bool)
-        for layer, zs in zip(peel, depth):
-            sel = layer.hit & ~taken & (zs >= lo) & (zs < hi)
-            if sel.any():
-                albedo[k, sel] = sample_albedo(mesh, layer.face[sel], layer.bary[sel])
-                alpha[k, sel] = 1.0
-                taken |= sel
-        if progress:
-            progress(name, k + 1, L)
-    clock.add("projection", t0)
-    return LayerProjection(alpha.reshape(L, H, W), albedo.reshape(L, H, W, 3), clock.seconds, {})
-
-
-def project_nearest(mesh, geometry, options=None, caster=None, plan=None, progress=None):
-    """Each front-facing point straight behind a pixel to its nearest layer."""
-    return _slab_projection(mesh, geometry, caster or SurfaceCaster(mesh), 0.5, progress, "nearest")
-
-
-def project_overdraw(mesh, geometry, options=None, caster=None, plan=None, progress=None):
-    """Nearest-layer projection with a 1.5x depth range per layer (slabs overlap)."""
-    return _slab_projection(mesh, geometry, caster or SurfaceCaster(mesh), 0.75, progress, "overdraw")
-
-
-def project_alpha(mesh, geometry, options=None, caster=None, plan=None, progress=None):
-    """Each point split between its two nearest layers, alpha = 1 - |z - z_k| / D.
-
-    Per layer and pixel the frontmost point within one spacing is used; in front of the first
-    layer and behind the last, alpha is 1.
-    """
+def _peel_projection(mesh, geometry, caster, weight: Callable, progress, name) -> LayerProjection:
+    """Give the straight-on depth peel to the layers: per layer and pixel the frontmost point with
+    ``weight(rel, k, L) > 0`` is used, with that weight as alpha; ``rel = (z - z_k) / spacing``."""
     caster = caster or SurfaceCaster(mesh)
     H, W, L = geometry.height_px, geometry.width_px, len(geometry.z_mm)
     clock = _Clock()
@@ -277,25 +245,55 @@ def project_alpha(mesh, geometry, options=None, caster=None, plan=None, progress
     t0 = clock.add("ray casting", t0)
     alpha = np.zeros((L, H * W), np.float32)
     albedo = np.zeros((L, H * W, 3), np.float32)
-    D = geometry.spacing_mm
     for k, z in enumerate(geometry.z_mm):
         taken = np.zeros(H * W, bool)
         for layer, zs in zip(peel, depth):
-            rel = (zs - z) / D
-            weight = 1.0 - np.abs(rel)
-            if k == 0:
-                weight = np.where(rel < 0, 1.0, weight)
-            if k == L - 1:
-                weight = np.where(rel > 0, 1.0, weight)
-            sel = layer.hit & ~taken & (np.nan_to_num(weight, nan=0.0) > 0)
+            w = np.nan_to_num(weight((zs - z) / geometry.spacing_mm, k, L), nan=0.0)
+            sel = layer.hit & ~taken & (w > 0)
             if sel.any():
                 albedo[k, sel] = sample_albedo(mesh, layer.face[sel], layer.bary[sel])
-                alpha[k, sel] = weight[sel]
+                alpha[k, sel] = w[sel]
                 taken |= sel
         if progress:
-            progress("alpha", k + 1, L)
+            progress(name, k + 1, L)
     clock.add("projection", t0)
     return LayerProjection(alpha.reshape(L, H, W), albedo.reshape(L, H, W, 3), clock.seconds, {})
+
+
+def _slab(half_width: float) -> Callable:
+    """Weight 1 inside ``z_k +- half_width`` spacings (unbounded beyond the first and last layer)."""
+    def weight(rel, k, L):
+        return (((rel >= -half_width) | (k == 0)) & ((rel < half_width) | (k == L - 1))).astype(np.float32)
+    return weight
+
+
+def _two_nearest(rel, k, L):
+    """Alpha falling linearly to 0 one spacing away; 1 in front of the first and behind the last."""
+    w = np.maximum(1.0 - np.abs(rel), 0.0)
+    if k == 0:
+        w = np.where(rel < 0, 1.0, w)
+    if k == L - 1:
+        w = np.where(rel > 0, 1.0, w)
+    return w
+
+
+def project_nearest(mesh, geometry, options=None, caster=None, plan=None, progress=None):
+    """Each front-facing point straight behind a pixel to its nearest layer."""
+    return _peel_projection(mesh, geometry, caster, _slab(0.5), progress, "nearest")
+
+
+def project_overdraw(mesh, geometry, options=None, caster=None, plan=None, progress=None):
+    """Nearest-layer projection with a 1.5x depth range per layer (slabs overlap)."""
+    return _peel_projection(mesh, geometry, caster, _slab(0.75), progress, "overdraw")
+
+
+def project_alpha(mesh, geometry, options=None, caster=None, plan=None, progress=None):
+    """Each point split between its two nearest layers, alpha = 1 - |z - z_k| / D.
+
+    Per layer and pixel the frontmost point within one spacing is used; in front of the first
+    layer and behind the last, alpha is 1.
+    """
+    return _peel_projection(mesh, geometry, caster, _two_nearest, progress, "alpha")
 
 
 PROJECTIONS: dict[str, Callable[..., LayerProjection]] = {

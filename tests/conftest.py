@@ -34,15 +34,12 @@ def bob_path() -> Path:
 def placed(mesh_path: Path, view: str, resolution: int, layers: int = 9, tile: str = "borosilicate-4in"):
     """(mesh in stack mm, Geometry, Placement) for a mesh file."""
     from fab.exchange.mesh_files import load_mesh
-    from fab.placement import parse_view, place_model
+    from fab.placement import parse_view, place_on_tile
     from fab.projection import Geometry
     from profiles import load_tile
 
     t = load_tile(tile)
     mesh = load_mesh(mesh_path)
-    placement = place_model(mesh.vertices, parse_view(view), width_mm=t.width_mm, height_mm=t.height_mm,
-                            margin_mm=t.margin_mm, spacing_mm=t.layer_spacing_mm, layers=layers,
-                            resolution_px=resolution)
-    geometry = Geometry(placement.height_px, placement.width_px, placement.pixel_pitch_mm, placement.z_mm,
-                        placement.spacing_mm, math.radians(t.critical_angle_deg))
+    placement = place_on_tile(mesh.vertices, parse_view(view), t, layers, resolution)
+    geometry = Geometry.from_placement(placement, math.radians(t.critical_angle_deg))
     return mesh.transformed(placement.model_to_stack), geometry, placement

@@ -74,6 +74,11 @@ class _Progress:
         if not self.quiet:
             sys.stderr.write(text + "\n")
 
+    @staticmethod
+    def warn(text: str) -> None:
+        """Warnings are shown even with --quiet."""
+        sys.stderr.write(f"warning: {text}\n")
+
 
 def _sha256(path: Path) -> str:
     h = hashlib.sha256()
@@ -88,7 +93,7 @@ def run(args: argparse.Namespace) -> int:
     from fab.exchange.mesh_files import MeshLoadError, load_mesh
     from fab.exchange.stack_folder import write_stack
     from fab.pipeline import SurfaceOptions, compute_surface_layers
-    from fab.placement import ViewSpecError, parse_view, place_model
+    from fab.placement import ViewSpecError, parse_view, place_on_tile
     from fab.projection import Geometry, ProjectionOptions
     from fab.stack import Stack
     from profiles import ProfileError, load_tile
@@ -112,21 +117,18 @@ def run(args: argparse.Namespace) -> int:
         print(f"multilayer compute: error: {exc}", file=sys.stderr)
         return 2
     for warning in mesh.warnings:
-        progress.say(f"warning: {args.mesh}: {warning}")
+        progress.warn(f"{args.mesh}: {warning}")
     if args.bake == "ambient":
         from fab.bake import bake_ambient_occlusion
 
         t0 = time.perf_counter()
         mesh = bake_ambient_occlusion(mesh)
         progress.say(f"baked ambient occlusion in {time.perf_counter() - t0:.1f} s")
-    placement = place_model(mesh.vertices, rotation, width_mm=tile.width_mm, height_mm=tile.height_mm,
-                            margin_mm=tile.margin_mm, spacing_mm=tile.layer_spacing_mm, layers=args.layers,
-                            resolution_px=args.resolution, dpi=args.dpi)
-    geometry = Geometry(placement.height_px, placement.width_px, placement.pixel_pitch_mm, placement.z_mm,
-                        placement.spacing_mm, math.radians(theta))
+    placement = place_on_tile(mesh.vertices, rotation, tile, args.layers, args.resolution, args.dpi)
+    geometry = Geometry.from_placement(placement, math.radians(theta))
     absorption = not args.no_absorption
     if absorption and not tile.airlight.calibrated:
-        progress.say(f"warning: tile {tile.id} is not calibrated: absorption uses its nominal airlight "
+        progress.warn(f"tile {tile.id} is not calibrated: absorption uses its nominal airlight "
                      f"parameters ({tile.airlight.source}); run 'multilayer calibrate' for measured ones")
     options = SurfaceOptions(
         method=args.method,
