@@ -224,7 +224,7 @@ def main(argv=None) -> int:
         tables += [f"## {name}: cracks, ghosts, colour error ({geometry.width_px} x {geometry.height_px} px, "
                    f"spacing {geometry.spacing_px:.2f} px, theta_max {math.degrees(geometry.theta_max_rad):.2f} deg)",
                    "", *view_table(per_method), "",
-                   f"Total oblique cracks: nearest {nn}, mean-view {mv}; nearest / mean-view = "
+                   f"Total oblique cracks: nearest {nn}, mean-view {mv}; nearest / mean-view = " +
                    (f"**{ratios[name][2]:.1f}x**." if mv else "infinite (mean-view none)."), ""]
         for m, sm in sums.items():
             print(f"{name} {m}: oblique crack % mean {sm['crack_mean']:.2f} max {sm['crack_max']:.2f}, ghost % "

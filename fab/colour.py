@@ -50,12 +50,23 @@ def from_uint8(c: np.ndarray) -> np.ndarray:
     return np.asarray(c, dtype=np.float32) / 255.0
 
 
+def _colour_science():
+    """colour-science, imported on first use (it is slow to import) without its notice that the
+    optional plotting support (matplotlib) is absent."""
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message=".*Matplotlib.*")
+        import colour
+    return colour
+
+
 def delta_e_2000(srgb_a: np.ndarray, srgb_b: np.ndarray) -> np.ndarray:
     """CIEDE2000 between two sRGB-encoded colour arrays of shape (..., 3) in [0, 1].
 
     Uses colour-science for the conversions (sRGB, D65) and the difference formula.
     """
-    import colour  # deferred: colour-science is slow to import
+    colour = _colour_science()
 
     lab_a = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.asarray(srgb_a, dtype=np.float64)))
     lab_b = colour.XYZ_to_Lab(colour.sRGB_to_XYZ(np.asarray(srgb_b, dtype=np.float64)))

@@ -48,11 +48,31 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-absorption", action="store_true", help="do not compensate the medium's absorption")
     p.add_argument("--compress-layers", type=int, default=3,
                    help="front layers whose gamut is compressed to the next one's (default 3, the paper's)")
+    p.add_argument("--default-colour", type=_colour_arg, dest="default_colour", metavar="R,G,B",
+                   help="colour (0-255 sRGB, or #rrggbb) for parts that have none; STL files, "
+                        "which never have colour, default to mid grey")
     p.add_argument("--bake", choices=["none", "ambient"], default="none",
                    help="bake lighting into the colour: 'ambient' multiplies by mesh ambient occlusion")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     p.set_defaults(func=run)
     return p
+
+
+def _colour_arg(text: str) -> tuple[float, float, float]:
+    """``"200,120,40"`` or ``"#c87828"`` (sRGB) -> linear RGB in [0, 1]; argparse type."""
+    from fab.colour import srgb_to_linear
+
+    t = text.strip()
+    try:
+        if t.startswith("#") and len(t) == 7:
+            values = [int(t[i:i + 2], 16) for i in (1, 3, 5)]
+        else:
+            values = [int(v) for v in t.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(0 <= v <= 255 for v in values):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected R,G,B with values 0-255, or #rrggbb")
+    return tuple(float(v) for v in srgb_to_linear([v / 255 for v in values]))
 
 
 class _Progress:
@@ -111,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         if args.compress_layers < 0:
             raise ValueError("--compress-layers must be >= 0")
         t0 = time.perf_counter()
-        mesh = load_mesh(args.mesh)
+        mesh = load_mesh(args.mesh, default_colour=args.default_colour)
         load_seconds = time.perf_counter() - t0
     except (ProfileError, ViewSpecError, MeshLoadError, ValueError) as exc:
         print(f"multilayer compute: error: {exc}", file=sys.stderr)

@@ -206,10 +206,12 @@ class _MaterialTable:
         self.materials.append(material)
         return len(self.materials) - 1
 
-    def synthetic(self, name: str, grey: float) -> int:
-        """Index of a material made up by the loader (shared by all parts that need it)."""
+    def synthetic(self, name: str, value) -> int:
+        """Index of a material made up by the loader (shared by all parts that need it);
+        ``value`` is a linear grey level or an RGB triple."""
         if name not in self._index:
-            self._index[name] = self.add(Material(np.full(3, grey, np.float32), None, name))
+            factor = np.broadcast_to(np.asarray(value, np.float32), (3,)).copy()
+            self._index[name] = self.add(Material(factor, None, name))
         return self._index[name]
 
     def _texture(self, image) -> np.ndarray:
@@ -295,9 +297,14 @@ def _convert_part(path: str, name: str, geometry, matrix, table: _MaterialTable,
             warnings.append(f"part {name!r}: PLY vertex/face colours ignored, texture used")
             colour = None
     if material is None and colour is None:
-        material = table.synthetic("no colour in file", NO_COLOUR_GREY)
+        if table.ext != ".stl" and table.default_colour is None:
+            table.colourless.append(name)  # refused once the geometry has been checked
+        grey = table.default_colour is None
+        value = np.full(3, NO_COLOUR_GREY) if grey else np.asarray(table.default_colour, np.float64)
+        material = table.synthetic("no colour in file", value)
         what = "STL has no colour" if table.ext == ".stl" else f"part {name!r} has no colour"
-        warnings.append(f"{what}: using grey (linear {NO_COLOUR_GREY})")
+        warnings.append(f"{what}: using grey (linear {NO_COLOUR_GREY})" if grey else
+                        f"{what}: using the default colour (linear {', '.join(f'{v:.3g}' for v in value)})")
     if material is None:  # colours only (glTF COLOR_0, PLY/OBJ vertex colours)
         material = table.synthetic("vertex/face colours", 1.0)
     if colour is None:
@@ -320,13 +327,17 @@ def _read_scene(path: Path, ext: str):
                                f"({type(exc).__name__}: {exc})") from exc
 
 
-def load_mesh(path: str | os.PathLike) -> ColoredMesh:
+def load_mesh(path: str | os.PathLike, default_colour=None) -> ColoredMesh:
     """Load a mesh file into one :class:`~fab.mesh.ColoredMesh` (linear-RGB albedo).
 
     Parameters
     ----------
     path : str or os.PathLike
         ``.obj`` (with its MTL and textures), ``.ply``, ``.glb``/``.gltf`` or ``.stl``.
+    default_colour : (3,) float, optional
+        Linear RGB in [0, 1] for parts without any colour. STL never has colour and gets this
+        (or linear grey 0.5) with a warning; in other formats a colourless part is an error
+        unless this is given, since it usually means a lost material file.
 
     Returns
     -------
@@ -340,6 +351,7 @@ def load_mesh(path: str | os.PathLike) -> ColoredMesh:
     ------
     MeshLoadError
         Missing file, unsupported extension, unreadable file, no triangles, non-finite vertices,
+        a part without colour (outside STL, unless ``default_colour`` is given),
         face indices out of range, a referenced texture missing or unreadable, broken colour
         data, or only zero-area triangles.
     """
@@ -357,6 +369,8 @@ def load_mesh(path: str | os.PathLike) -> ColoredMesh:
         table = _MaterialTable(path, ext)
     except OSError as exc:
         raise _fail(source, f"cannot be read ({exc})") from exc
+    table.default_colour = None if default_colour is None else tuple(float(v) for v in default_colour)
+    table.colourless = []
     scene = _read_scene(path, ext)
     warnings: list[str] = list(table.notes)
     parts = []
@@ -379,6 +393,11 @@ def load_mesh(path: str | os.PathLike) -> ColoredMesh:
     area2 = np.linalg.norm(np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0]), axis=1)
     if not np.any(area2 > 1e-12 * max(np.ptp(vertices, axis=0).max(), 1e-300) ** 2):
         raise _fail(source, f"all {len(faces)} triangles are degenerate (zero area)")
+    if table.colourless:
+        names = ", ".join(repr(n) for n in table.colourless[:3]) + (" ..." if len(table.colourless) > 3 else "")
+        raise _fail(source, f"part {names} has no colour (no material, texture or vertex colours; "
+                            "a lost .mtl file?); give a default colour (--default-colour R,G,B) to "
+                            "print it in one colour")
     return ColoredMesh(vertices=vertices, faces=faces, materials=table.materials,
                        face_material=face_material,
                        corner_colour=np.concatenate([p[4] for p in parts]).astype(np.float32),

@@ -73,6 +73,20 @@ def test_bad_input_is_refused_and_nothing_is_written(tmp_path, spot_path, capsys
     assert not [p for p in os.listdir(tmp_path) if p.startswith(".out")]
 
 
+def test_colourless_obj_needs_a_default_colour(tmp_path, capsys):
+    import trimesh
+
+    path = tmp_path / "box.obj"
+    trimesh.creation.box().export(path)
+    out = tmp_path / "o"
+    assert main(["compute", str(path), "--out", str(out), "--resolution", "32", "--quiet"]) == 2
+    assert "no colour" in capsys.readouterr().err and not out.exists()
+    assert main(["compute", str(path), "--out", str(out), "--resolution", "32", "--quiet",
+                 "--default-colour", "#c87828", "--no-absorption", "--no-shadow-correction"]) == 0
+    front = read_stack(out).images[0]
+    assert tuple(front[front[..., 3] > 0][0, :3]) == (0xC8, 0x78, 0x28)
+
+
 def test_bad_tile_profile_file_names_file_and_key(tmp_path, spot_path, capsys):
     from profiles import load_tile
 

@@ -300,22 +300,33 @@ def test_mirrored_node_keeps_normals_outward(tmp_path):
     mirror = np.diag([-1.0, 1.0, 1.0, 1.0]) @ trimesh.transformations.translation_matrix([3, 0, 0])
     scene.add_geometry(trimesh.creation.box(), transform=mirror)
     scene.export(tmp_path / "mirror.glb")
-    mesh = load_mesh(tmp_path / "mirror.glb")
+    mesh = load_mesh(tmp_path / "mirror.glb", default_colour=(0.5, 0.5, 0.5))
     assert np.allclose(mesh.vertices.mean(0), [-3, 0, 0])
     outward = mesh.triangles.mean(1) - mesh.vertices.mean(0)
     assert np.all(np.einsum("ij,ij->i", mesh.face_normals, outward) > 0)
 
 
-@pytest.mark.parametrize("kind", ["stl", "ply", "obj"])
-def test_colourless_files_get_grey_and_a_warning(tmp_path, kind):
-    path = tmp_path / f"box.{kind}"
+def test_stl_gets_grey_and_a_warning(tmp_path):
+    path = tmp_path / "box.stl"
     trimesh.creation.box().export(path)
     mesh = load_mesh(path)
     assert len(mesh.faces) == 12
     assert np.allclose(sample_albedo(mesh, np.arange(12), np.full((12, 2), 1 / 3)), 0.5)
-    assert len(mesh.warnings) == 1 and "grey" in mesh.warnings[0]
-    if kind == "stl":
-        assert mesh.warnings[0].startswith("STL has no colour")
+    assert len(mesh.warnings) == 1 and mesh.warnings[0].startswith("STL has no colour")
+    red = load_mesh(path, default_colour=(0.8, 0.1, 0.1))
+    assert np.allclose(sample_albedo(red, np.arange(12), np.full((12, 2), 1 / 3)), [0.8, 0.1, 0.1])
+
+
+@pytest.mark.parametrize("kind", ["ply", "obj"])
+def test_colourless_files_are_refused_unless_given_a_colour(tmp_path, kind):
+    path = tmp_path / f"box.{kind}"
+    trimesh.creation.box().export(path)
+    with pytest.raises(MeshLoadError, match="no colour") as err:
+        load_mesh(path)
+    assert str(path) in str(err.value) and "--default-colour" in str(err.value)
+    mesh = load_mesh(path, default_colour=(0.5, 0.5, 0.5))
+    assert np.allclose(sample_albedo(mesh, np.arange(12), np.full((12, 2), 1 / 3)), 0.5)
+    assert len(mesh.warnings) == 1 and "default colour" in mesh.warnings[0]
 
 
 # ------------------------------------------------------------------ errors
