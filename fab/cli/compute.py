@@ -178,6 +178,9 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     try:
         write_stack(stack, args.out)
+    except FileExistsError as exc:
+        print(f"multilayer compute: error: {exc}", file=sys.stderr)
+        return 2
     except OSError as exc:
         print(f"multilayer compute: error: cannot write {args.out}: {exc}", file=sys.stderr)
         return 1
@@ -187,4 +190,5 @@ def run(args: argparse.Namespace) -> int:
           f"({stack.pixel_pitch_mm * 1000:.1f} um pixels), theta_max {theta:.1f} deg, "
           f"{sum(stack.extra['coverage_px'])} printed pixels")
     print("seconds: " + ", ".join(f"{k} {v:.2f}" for k, v in seconds.items()) + f"; total {total:.2f}")
+    print(f"look at it: multilayer preview {args.out}")
     return 0

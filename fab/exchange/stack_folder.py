@@ -66,8 +66,16 @@ def manifest(stack: Stack) -> dict[str, Any]:
 
 
 def write_stack(stack: Stack, folder: str | os.PathLike, overwrite: bool = True) -> Path:
-    """Write ``stack`` to ``folder`` atomically and return the folder's path."""
+    """Write ``stack`` to ``folder`` atomically and return the folder's path.
+
+    An existing stack folder (one with a ``stack.json``) or an empty folder is replaced; any other
+    existing path is refused with FileExistsError, so a mistyped ``--out`` never deletes a user's
+    files.
+    """
     folder = Path(folder)
+    if folder.exists() and (not folder.is_dir() or (any(folder.iterdir()) and not (folder / "stack.json").is_file())):
+        raise FileExistsError(f"{folder}: exists and is not a stack folder; refusing to replace it "
+                              "(choose another --out)")
     if stack.n_layers != len(stack.z_mm):
         raise ValueError("stack has %d images but %d depths" % (stack.n_layers, len(stack.z_mm)))
     with atomic_directory(folder, overwrite=overwrite) as tmp:

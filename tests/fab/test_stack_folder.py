@@ -72,3 +72,15 @@ def test_broken_stacks_name_the_file(tmp_path, damage, message):
     with pytest.raises(StackFormatError, match=message) as err:
         read_stack(tmp_path / "st")
     assert str(tmp_path / "st") in str(err.value)
+
+
+def test_an_existing_folder_that_is_not_a_stack_is_never_replaced(tmp_path):
+    precious = tmp_path / "documents"
+    precious.mkdir()
+    (precious / "thesis.txt").write_text("years of work")
+    with pytest.raises(FileExistsError, match="not a stack folder"):
+        write_stack(_stack(), precious)
+    assert (precious / "thesis.txt").read_text() == "years of work"
+    (tmp_path / "empty").mkdir()
+    write_stack(_stack(), tmp_path / "empty")  # an empty folder is fine
+    read_stack(tmp_path / "empty")
