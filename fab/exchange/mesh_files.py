@@ -381,7 +381,7 @@ def load_mesh(path: str | os.PathLike, default_colour=None) -> ColoredMesh:
             matrix = np.asarray(matrix, dtype=np.float64)
             parts.append(_convert_part(source, name, geometry, matrix, table, warnings))
     if not parts:
-        raise _fail(source, "contains no triangles")
+        raise _fail(source, f"contains no triangles (not a valid {ext[1:].upper()} file, or an empty one)")
     offsets = np.cumsum([0] + [len(p[0]) for p in parts[:-1]])
     vertices = np.concatenate([p[0] for p in parts])
     faces = np.concatenate([p[1] + off for p, off in zip(parts, offsets)])
