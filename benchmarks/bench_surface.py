@@ -19,9 +19,9 @@ import numpy as np
 
 from fab.absorption import AirlightModel
 from fab.exchange.mesh_files import load_mesh
-from fab.pipeline import SurfaceOptions, compute_surface_layers
-from fab.placement import parse_view, place_on_tile
-from fab.projection import PROJECTIONS, Geometry, ProjectionOptions
+from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+from fab.placement import parse_view
+from fab.projection import PROJECTIONS, ProjectionOptions
 from fab.surface import mean_view_direction
 from profiles import load_tile
 
@@ -40,9 +40,8 @@ def run_pipeline(mesh_path: Path, view: str, method: str, args) -> tuple[dict, f
     t0 = time.perf_counter()
     mesh = load_mesh(mesh_path)
     t1 = time.perf_counter()
-    pl = place_on_tile(mesh.vertices, parse_view(view), tile, args.layers, args.resolution)
-    geometry = Geometry.from_placement(pl, math.radians(tile.critical_angle_deg))
-    placed = mesh.transformed(pl.model_to_stack)
+    p = place_surface(mesh, parse_view(view), tile, args.layers, args.resolution)
+    pl, geometry, placed = p.placement, p.geometry, p.mesh
     options = SurfaceOptions(method=method, projection=ProjectionOptions(),
                              airlight=AirlightModel.from_profile(tile.airlight))
     t2 = time.perf_counter()

@@ -19,16 +19,16 @@ import numpy as np
 from bench_surface import BOB, BOB_VIEW, SPOT, machine, write_atomic
 from fab.evaluate import render_mesh, score_view
 from fab.exchange.mesh_files import load_mesh
-from fab.pipeline import SurfaceOptions, compute_surface_layers
-from fab.placement import parse_view, place_model
-from fab.projection import PROJECTIONS, Geometry, ProjectionOptions
+from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+from fab.placement import parse_view
+from fab.projection import PROJECTIONS, ProjectionOptions
 from fab.seams import salient_seams
 from profiles import load_tile
 
 ROOT = Path(__file__).resolve().parents[1]
 OBLIQUE = [(t, p) for t in (30, 40) for p in (0, 90, 180, 270)]
 VIEWS = [(0, 0)] + OBLIQUE
-CUT_WEIGHTS = [0, 0.25, 0.5, 1, 2, 4, 8]
+CUT_WEIGHTS = [0, 0.03125, 0.0625, 0.125, 0.25, 0.5]
 MAX_REACHES = [None, 3, 2, 1.5]
 PAPER_NEAREST = {30: 27.0, 40: 31.0}  # % of Spot's interior cracked by nearest-plane, 9 layers
 TARGET = {"crack_pct": 1.0, "ratio": 10.0, "de_straight": 2.0, "ghost_pct": 1.0}
@@ -40,14 +40,8 @@ def log(msg: str) -> None:
 
 def placed(mesh_path: Path, view: str, resolution: int, layers: int, tile_name: str):
     """(mesh in stack mm, Geometry) for a mesh file, theta_max = the tile's critical angle."""
-    tile = load_tile(tile_name)
-    mesh = load_mesh(mesh_path)
-    pl = place_model(mesh.vertices, parse_view(view), width_mm=tile.width_mm, height_mm=tile.height_mm,
-                     margin_mm=tile.margin_mm, spacing_mm=tile.layer_spacing_mm, layers=layers,
-                     resolution_px=resolution)
-    geometry = Geometry(pl.height_px, pl.width_px, pl.pixel_pitch_mm, pl.z_mm, pl.spacing_mm,
-                        math.radians(tile.critical_angle_deg))
-    return mesh.transformed(pl.model_to_stack), geometry
+    p = place_surface(load_mesh(mesh_path), parse_view(view), load_tile(tile_name), layers, resolution)
+    return p.mesh, p.geometry
 
 
 def build(mesh, geometry, method: str, projection: ProjectionOptions | None = None):
@@ -108,7 +102,7 @@ def run_sweep(meshes, args) -> list[str]:
         rgb = straight_render(mesh, geometry)
         _, alpha = build(mesh, geometry, "mean-view")
         threshold = salient_seams(alpha, rgb).threshold  # defaults' threshold, shared by every setting
-        cache = {}  # the defaults appear twice (cut_weight=1, max_reach=2): measure them once
+        cache = {}  # the defaults appear twice (cut_weight=0.125, max_reach=2): measure them once
         for key, value in settings:
             opts = replace(default, **{key: value})
             t0 = time.perf_counter()

@@ -18,11 +18,13 @@ import numpy as np
 from fab.absorption import AirlightModel, compensate_absorption
 from fab.colour import linear_to_srgb, to_uint8
 from fab.mesh import ColoredMesh
+from fab.placement import Placement, place_on_tile
 from fab.projection import Geometry, LayerProjection, ProjectionOptions, project
 from fab.shadow import correct_shadow
 from fab.surface import OcclusionPlan
 
-__all__ = ["SurfaceOptions", "SurfaceResult", "compute_surface_layers", "correct_layers"]
+__all__ = ["SurfaceOptions", "SurfaceResult", "PlacedSurface", "place_surface", "compute_surface_layers",
+           "correct_layers"]
 
 Progress = Callable[[str, int, int], None]
 
@@ -87,6 +89,25 @@ class SurfaceResult:
     images: list[np.ndarray]
     projection: LayerProjection
     seconds: dict
+
+
+@dataclass
+class PlacedSurface:
+    """A mesh moved into stack millimetres with the layer grid it will be computed on."""
+
+    mesh: ColoredMesh
+    geometry: Geometry
+    placement: Placement
+
+
+def place_surface(mesh: ColoredMesh, rotation: np.ndarray, tile, layers: int, resolution_px: int | None = None,
+                  dpi: float | None = None, theta_max_deg: float | None = None) -> PlacedSurface:
+    """Place a model on a tile profile (:func:`fab.placement.place_on_tile`) and build the layer
+    grid; ``theta_max_deg`` defaults to the tile's critical angle."""
+    placement = place_on_tile(mesh.vertices, rotation, tile, layers, resolution_px, dpi)
+    theta = tile.critical_angle_deg if theta_max_deg is None else float(theta_max_deg)
+    geometry = Geometry.from_placement(placement, math.radians(theta))
+    return PlacedSurface(mesh.transformed(placement.model_to_stack), geometry, placement)
 
 
 def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,

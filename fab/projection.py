@@ -85,7 +85,10 @@ class ProjectionOptions:
     graphcut : bool
         Run the min-cut; False keeps the plain nearest-boundary threshold.
     cut_weight : float
-        Weight of the saliency edges against the distance term (distance in layer spacings).
+        Weight of the saliency edges against the distance term, per pixel of layer spacing: the
+        edge capacity is ``cut_weight * D_px * (S_i + S_j)``. The distance term is in spacings, so
+        its slope per pixel is about 1 / D_px; scaling the edges by D_px makes the cut behave
+        the same at any resolution.
     cut_bias : float
         Where the cut's distance term changes sign, in spacings behind the layer (0.5: halfway to
         the next layer, so without edges each point goes to its nearest layer; 0: the paper's
@@ -107,7 +110,7 @@ class ProjectionOptions:
     """
 
     graphcut: bool = True
-    cut_weight: float = 1.0
+    cut_weight: float = 0.125
     cut_bias: float = 0.5
     saliency_sigmas: tuple[float, float] = (5.0, 1.0)
     silhouette_fill: bool = True
@@ -211,7 +214,7 @@ def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: Projection
         elif options.graphcut and options.cut_weight > 0:
             sal = saliency(linear_to_srgb(colour.reshape(H, W, 3)), hit2, options.saliency_sigmas)
             t0 = clock.add("saliency", t0)
-            keep = cut_layer(hit2, s, sal, options.cut_weight)
+            keep = cut_layer(hit2, s, sal, options.cut_weight * geometry.spacing_px)
             t0 = clock.add("graph cut", t0)
         else:
             keep = threshold_layer(hit2, s)

@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import pytest
@@ -32,14 +31,11 @@ def bob_path() -> Path:
 
 
 def placed(mesh_path: Path, view: str, resolution: int, layers: int = 9, tile: str = "borosilicate-4in"):
-    """(mesh in stack mm, Geometry, Placement) for a mesh file."""
+    """(mesh in stack mm, Geometry, Placement) for a mesh file on a tile profile."""
     from fab.exchange.mesh_files import load_mesh
-    from fab.placement import parse_view, place_on_tile
-    from fab.projection import Geometry
+    from fab.pipeline import place_surface
+    from fab.placement import parse_view
     from profiles import load_tile
 
-    t = load_tile(tile)
-    mesh = load_mesh(mesh_path)
-    placement = place_on_tile(mesh.vertices, parse_view(view), t, layers, resolution)
-    geometry = Geometry.from_placement(placement, math.radians(t.critical_angle_deg))
-    return mesh.transformed(placement.model_to_stack), geometry, placement
+    p = place_surface(load_mesh(mesh_path), parse_view(view), load_tile(tile), layers, resolution)
+    return p.mesh, p.geometry, p.placement

@@ -9,12 +9,10 @@ from __future__ import annotations
 
 import argparse
 import hashlib
-import math
 import sys
 import time
 from pathlib import Path
 
-import numpy as np
 
 __all__ = ["add_parser", "run"]
 
@@ -112,9 +110,9 @@ def run(args: argparse.Namespace) -> int:
     from fab.absorption import AirlightModel
     from fab.exchange.mesh_files import MeshLoadError, load_mesh
     from fab.exchange.stack_folder import write_stack
-    from fab.pipeline import SurfaceOptions, compute_surface_layers
-    from fab.placement import ViewSpecError, parse_view, place_on_tile
-    from fab.projection import Geometry, ProjectionOptions
+    from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+    from fab.placement import ViewSpecError, parse_view
+    from fab.projection import ProjectionOptions
     from fab.stack import Stack
     from profiles import ProfileError, load_tile
 
@@ -144,8 +142,8 @@ def run(args: argparse.Namespace) -> int:
         t0 = time.perf_counter()
         mesh = bake_ambient_occlusion(mesh)
         progress.say(f"baked ambient occlusion in {time.perf_counter() - t0:.1f} s")
-    placement = place_on_tile(mesh.vertices, rotation, tile, args.layers, args.resolution, args.dpi)
-    geometry = Geometry.from_placement(placement, math.radians(theta))
+    placed = place_surface(mesh, rotation, tile, args.layers, args.resolution, args.dpi, theta)
+    placement, geometry = placed.placement, placed.geometry
     absorption = not args.no_absorption
     if absorption and not tile.airlight.calibrated:
         progress.warn(f"tile {tile.id} is not calibrated: absorption uses its nominal airlight "
@@ -160,10 +158,11 @@ def run(args: argparse.Namespace) -> int:
                  f"{placement.width_px} x {placement.height_px} px on {tile.id} "
                  f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "
                  f"theta_max {theta:.1f} deg, method {args.method})")
-    result = compute_surface_layers(mesh.transformed(placement.model_to_stack), geometry, options, progress)
+    result = compute_surface_layers(placed.mesh, geometry, options, progress)
     steps = options.describe()
     steps["view"] = args.view
     steps["bake"] = args.bake
+    steps["default_colour"] = None if args.default_colour is None else list(args.default_colour)
     if absorption:
         steps["absorption"]["calibrated"] = tile.airlight.calibrated
     seconds = {"load": load_seconds, **result.seconds}

@@ -112,14 +112,15 @@ def _find_mesh(stack, folder: Path, explicit: str | None) -> tuple[Path | None, 
         name, ", ".join(str(p.parent) for p in candidates))
 
 
-def _load_mesh(path: Path):
-    """(ColoredMesh or None, note)."""
+def _load_mesh(path: Path, default_colour=None):
+    """(ColoredMesh or None, note). Parts without colour take the stack's default colour (the
+    one ``compute`` was given), else mid grey: the preview compares coverage even then."""
     try:
         from fab.exchange.mesh_files import load_mesh
     except Exception as exc:  # the loader is optional here: preview the stack alone
         return None, f"mesh loader unavailable ({type(exc).__name__}: {exc})"
     try:
-        return load_mesh(path), None
+        return load_mesh(path, default_colour=default_colour or (0.5, 0.5, 0.5)), None
     except Exception as exc:
         return None, f"cannot load mesh {path} ({type(exc).__name__}: {exc})"
 
@@ -180,7 +181,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     mesh = None
     if mesh_path is not None:
-        mesh, note = _load_mesh(mesh_path)
+        mesh, note = _load_mesh(mesh_path, (stack.steps or {}).get("default_colour"))
     if mesh is None:
         print(f"note: {note}: rendering the stack only", file=sys.stderr)
     else:
