@@ -102,3 +102,23 @@ def test_bad_tile_profile_file_names_file_and_key(tmp_path, spot_path, capsys):
 def test_console_script_runs_as_a_module(tmp_path):
     result = subprocess.run([sys.executable, "-m", "fab", "compute", "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "--layers" in result.stdout
+
+
+@pytest.mark.parametrize("extra", [["--bake", "ambient", "--resolution", "64"],
+                                   ["--method", "overdraw", "--resolution", "64"],
+                                   ["--view", "0,45,0", "--dpi", "20"]])
+def test_compute_options_run_end_to_end(tmp_path, spot_path, extra):
+    out = tmp_path / "s"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "3", "--quiet", *extra]) == 0
+    stack = read_stack(out)
+    assert stack.n_layers == 3 and np.stack(stack.images)[..., 3].any()
+
+
+def test_compute_reads_a_gltf_scene_graph(tmp_path):
+    from conftest import shared
+
+    truck = shared("meshes", "khronos", "CesiumMilkTruck.glb")
+    out = tmp_path / "truck"
+    assert main(["compute", str(truck), "--out", str(out), "--layers", "4", "--resolution", "96",
+                 "--view", "+x", "--quiet"]) == 0
+    assert np.stack(read_stack(out).images)[..., 3].any()
