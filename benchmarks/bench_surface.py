@@ -11,13 +11,13 @@ import os
 import platform
 import statistics
 import sys
-import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
 
 from fab.absorption import AirlightModel
+from fab.exchange.atomic import atomic_write_text
 from fab.exchange.mesh_files import load_mesh
 from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
 from fab.placement import parse_view
@@ -26,8 +26,9 @@ from fab.surface import mean_view_direction
 from profiles import load_tile
 
 ROOT = Path(__file__).resolve().parents[1]
-SPOT = [Path("/work/shared/data/meshes/spot/spot_triangulated.obj"), ROOT / "examples/spot/spot_triangulated.obj"]
-BOB = Path("/work/shared/data/meshes/bob/bob_tri.obj")
+SHARED = ROOT.parent / "shared" / "data"
+SPOT = [SHARED / "meshes/spot/spot_triangulated.obj", ROOT / "examples/spot/spot_triangulated.obj"]
+BOB = SHARED / "meshes/bob/bob_tri.obj"
 # Bob is a duck: from +x one sees the back of its head; -z shows the face in profile (eye, beak).
 BOB_VIEW = "-z"
 PAPER = {"fft": "3-4 s", "pipeline": "5-45 s (mostly ray casting)", "brute": "~2 h (7200 s)"}
@@ -181,16 +182,8 @@ def machine() -> list[str]:
 
 
 def write_atomic(path: Path, text: str) -> None:
-    """Write ``text`` to ``path`` via a temp file in the same folder and os.replace."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name, suffix=".tmp")
-    try:
-        with os.fdopen(fd, "w") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        os.unlink(tmp)
-        raise
+    """Write ``text`` to ``path`` atomically (fab.exchange.atomic)."""
+    atomic_write_text(path, text)
 
 
 def main(argv=None) -> int:

@@ -35,7 +35,7 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
         return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
     x = np.clip(c, 0.0, 1.0) * np.float32(_LUT_SIZE - 1)
     i = np.minimum(x.astype(np.int32), _LUT_SIZE - 2)
-    f = x - i
+    f = x - i.astype(np.float32)
     lo = _LUT[i]
     return lo + (_LUT[i + 1] - lo) * f
 

@@ -13,28 +13,21 @@ This module only reads and checks data; it does no numerical work.
 
 from __future__ import annotations
 
-import difflib
-import hashlib
-import importlib.resources
 import math
 import os
 import re
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
+from ._toml import (HEADER, NONNEG as _NONNEG, POS as _POS, SCHEMA_VERSION, STR as _STR,
+                    ProfileError, Spec, index, is_num as _is_num, load_merged, locate,
+                    search_path, user_profile_dir)
+
 __all__ = ["Airlight", "TileProfile", "ProfileError", "SCHEMA_VERSION", "load_tile",
            "list_tiles", "tile_search_path", "user_profile_dir"]
 
-SCHEMA_VERSION = 1
-_ID_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9._-]*$")
-
 RGB = tuple[float, float, float]
-
-
-class ProfileError(ValueError):
-    """A profile is missing or invalid; the message starts with the file path, then the key."""
 
 
 @dataclass(frozen=True)
@@ -115,25 +108,13 @@ class TileProfile:
 
 # --- schema -------------------------------------------------------------------------------------
 
-def _is_num(v: Any) -> bool:
-    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)
-
-
 def _rgb(test: Callable[[float], bool]) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, list) and len(v) == 3 and all(_is_num(x) and test(x) for x in v)
 
 
-_STR = ("a non-empty string", lambda v: isinstance(v, str) and v.strip() != "")
-_POS = ("a number > 0", lambda v: _is_num(v) and v > 0)
-_NONNEG = ("a number >= 0", lambda v: _is_num(v) and v >= 0)
-
 # table -> key -> (description, check); "" is the top level. Every key listed is required.
-_SPEC: dict[str, dict[str, tuple[str, Callable[[Any], bool]]]] = {
-    "": {"schema": (f"the integer {SCHEMA_VERSION} (no other version exists yet)",
-                    lambda v: type(v) is int and v == SCHEMA_VERSION),
-         "id": ("a string of letters, digits, '.', '_' or '-'",
-                lambda v: isinstance(v, str) and bool(_ID_RE.match(v))),
-         "name": _STR},
+_SPEC: Spec = {
+    "": HEADER,
     "geometry": {"width_mm": _POS, "height_mm": _POS, "thickness_mm": _POS, "margin_mm": _NONNEG},
     "optics": {"refractive_index": ("a number in (1, 3)", lambda v: _is_num(v) and 1 < v < 3)},
     "film": {"thickness_mm": _NONNEG},
@@ -146,116 +127,9 @@ _SPEC: dict[str, dict[str, tuple[str, Callable[[Any], bool]]]] = {
                  "beta_per_mm": ("a list of 3 numbers >= 0", _rgb(lambda x: x >= 0)),
                  "source": _STR},
 }
-_TOP_KEYS = set(_SPEC[""]) | {"inherits"} | (set(_SPEC) - {""})
 
 
-def _hint(key: str, choices: set[str]) -> str:
-    close = difflib.get_close_matches(key, sorted(choices), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
-
-
-def _check_keys(data: dict[str, Any], path: Path) -> None:
-    """Reject unknown keys and non-table sections in one raw (unmerged) file."""
-    for key, value in data.items():
-        if key not in _TOP_KEYS:
-            raise ProfileError(f"{path}: unknown key {key!r}{_hint(key, _TOP_KEYS)}")
-        if key in _SPEC and key != "":
-            if not isinstance(value, dict):
-                raise ProfileError(f"{path}: {key!r} must be a table, got {value!r}")
-            for sub in value:
-                if sub not in _SPEC[key]:
-                    raise ProfileError(f"{path}: unknown key '{key}.{sub}'"
-                                       f"{_hint(sub, set(_SPEC[key]))}")
-    if "inherits" in data and not (isinstance(data["inherits"], str) and data["inherits"]):
-        raise ProfileError(f"{path}: 'inherits' must be a profile id, got {data['inherits']!r}")
-
-
-# --- reading and inheritance --------------------------------------------------------------------
-
-def _read(path: Path) -> tuple[dict[str, Any], str]:
-    """Parse one TOML file; return its data and the sha256 of its bytes."""
-    try:
-        raw = path.read_bytes()
-    except OSError as exc:
-        raise ProfileError(f"{path}: cannot read ({exc.strerror or exc})") from None
-    try:
-        data = tomllib.loads(raw.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise ProfileError(f"{path}: not valid TOML (not UTF-8: {exc.reason})") from None
-    except tomllib.TOMLDecodeError as exc:
-        msg = str(exc)
-        m = re.search(r"\s*\(at line (\d+), column (\d+)\)$", msg)
-        where = f"line {m[1]}: {msg[:m.start()]}, column {m[2]}" if m else msg
-        raise ProfileError(f"{path}: not valid TOML ({where})") from None
-    return data, hashlib.sha256(raw).hexdigest()
-
-
-def _find_parent(parent_id: str, child: Path) -> Path:
-    """Find the file an ``inherits`` id names: the child's folder first, then the search path.
-
-    A file inheriting its own id (a user override building on the shipped file) is resolved
-    only in the folders after its own on the search path.
-    """
-    search = [d.resolve() for d in tile_search_path()]
-    if parent_id == child.stem:
-        here = child.parent.resolve()
-        dirs = search[search.index(here) + 1:] if here in search else search
-    else:
-        dirs = [child.parent.resolve()] + search
-    for d in dirs:
-        candidate = d / f"{parent_id}.toml"
-        if candidate.is_file() and candidate.resolve() != child:
-            return candidate.resolve()
-    raise ProfileError(f"{child}: 'inherits' names unknown profile {parent_id!r} "
-                       f"(searched {', '.join(map(str, dirs))})")
-
-
-def _resolve(path: Path, chain: tuple[Path, ...] = ()
-             ) -> tuple[dict[str, Any], dict[str, Path], list[tuple[str, str]]]:
-    """Read ``path`` and everything it inherits, merged table by table, key by key.
-
-    Returns the merged data, the file each dotted key came from, and (path, sha256) per file,
-    the file itself first.
-    """
-    if path in chain:
-        cycle = " -> ".join(p.name for p in (*chain, path))
-        raise ProfileError(f"{chain[0]}: 'inherits' forms a cycle ({cycle})")
-    data, digest = _read(path)
-    _check_keys(data, path)
-    merged: dict[str, Any] = {}
-    origin: dict[str, Path] = {}
-    sources = [(str(path), digest)]
-    if "inherits" in data:
-        parent, parent_origin, parent_sources = _resolve(
-            _find_parent(data["inherits"], path), (*chain, path))
-        merged = {k: v for k, v in parent.items() if k not in ("id", "inherits")}
-        origin = {k: v for k, v in parent_origin.items() if k != "id"}
-        sources += parent_sources
-    for key, value in data.items():
-        if isinstance(value, dict) and isinstance(merged.get(key), dict):
-            merged[key] = {**merged[key], **value}
-        else:
-            merged[key] = value
-        for sub in value if isinstance(value, dict) else ():
-            origin[f"{key}.{sub}"] = path
-        origin[key] = path
-    return merged, origin, sources
-
-
-def _validate(data: dict[str, Any], origin: dict[str, Path], path: Path) -> None:
-    """Check presence, types and ranges of every key of a merged profile."""
-    for table, keys in _SPEC.items():
-        section = data if table == "" else data.get(table, {})
-        for key, (desc, check) in keys.items():
-            dotted = f"{table}.{key}" if table else key
-            if key not in section:
-                raise ProfileError(f"{path}: missing key {dotted!r}")
-            if not check(section[key]):
-                raise ProfileError(f"{origin.get(dotted, path)}: {dotted!r} must be {desc}, "
-                                   f"got {section[key]!r}")
-    if data["id"] != path.stem:
-        raise ProfileError(f"{path}: 'id' must equal the file name stem {path.stem!r}, "
-                           f"got {data['id']!r}")
+def _check_margin(data: dict[str, Any], origin: dict[str, Path], path: Path) -> None:
     g = data["geometry"]
     half = min(g["width_mm"], g["height_mm"]) / 2
     if g["margin_mm"] >= half:
@@ -270,11 +144,8 @@ def _rgb3(v: list[float]) -> RGB:
 
 def _load_path(path: Path) -> TileProfile:
     path = path.resolve()
-    if path.name.startswith("_"):
-        raise ProfileError(f"{path}: abstract profile (name starts with '_'): it can only be "
-                           "inherited, not loaded")
-    data, origin, sources = _resolve(path)
-    _validate(data, origin, path)
+    data, origin, sources = load_merged(path, _SPEC, tile_search_path())
+    _check_margin(data, origin, path)
     g, a = data["geometry"], data["airlight"]
     return TileProfile(
         id=data["id"], name=data["name"],
@@ -291,38 +162,9 @@ def _load_path(path: Path) -> TileProfile:
 
 # --- public lookup ------------------------------------------------------------------------------
 
-def user_profile_dir() -> Path:
-    """Return the user's profile folder (it need not exist).
-
-    ``$MULTILAYER_PROFILE_DIR`` if set, else ``$XDG_CONFIG_HOME/multilayer/profiles`` (when
-    that is an absolute path), else ``~/.config/multilayer/profiles``. Tiles live in
-    ``<dir>/tiles/*.toml`` and override shipped profiles with the same id.
-    """
-    env = os.environ.get("MULTILAYER_PROFILE_DIR")
-    if env:
-        return Path(env).expanduser()
-    xdg = os.environ.get("XDG_CONFIG_HOME")
-    base = Path(xdg) if xdg and os.path.isabs(xdg) else Path.home() / ".config"
-    return base / "multilayer" / "profiles"
-
-
-def _shipped_dir() -> Path:
-    res = importlib.resources.files("profiles") / "tiles"
-    return res if isinstance(res, Path) else Path(str(res))
-
-
 def tile_search_path() -> list[Path]:
     """Return the tile folders, highest priority first: the user's, then the shipped one."""
-    return [user_profile_dir() / "tiles", _shipped_dir()]
-
-
-def _index() -> dict[str, Path]:
-    """Map each concrete tile id to its file; earlier folders win."""
-    found: dict[str, Path] = {}
-    for d in reversed(tile_search_path()):
-        if d.is_dir():
-            found.update({p.stem: p for p in d.glob("*.toml") if not p.name.startswith("_")})
-    return dict(sorted(found.items()))
+    return search_path("tiles")
 
 
 def load_tile(name_or_path: str | os.PathLike[str]) -> TileProfile:
@@ -342,15 +184,7 @@ def load_tile(name_or_path: str | os.PathLike[str]) -> TileProfile:
     ProfileError
         If the id is unknown (the message lists the known ids) or the file is invalid.
     """
-    text = os.fspath(name_or_path)
-    if text.endswith(".toml") or os.sep in text or "/" in text:
-        return _load_path(Path(text).expanduser())
-    index = _index()
-    if text not in index:
-        dirs = ", ".join(map(str, tile_search_path()))
-        raise ProfileError(f"{text}: unknown tile id{_hint(text, set(index))}; known ids: "
-                           f"{', '.join(index) or '(none)'} (searched {dirs})")
-    return _load_path(index[text])
+    return _load_path(locate(name_or_path, "tile", tile_search_path()))
 
 
 def list_tiles() -> list[TileProfile]:
@@ -359,4 +193,4 @@ def list_tiles() -> list[TileProfile]:
     User files override shipped files with the same id. Abstract files (``_*.toml``) are
     skipped. An invalid file raises :class:`ProfileError` rather than being silently dropped.
     """
-    return [_load_path(p) for p in _index().values()]
+    return [_load_path(p) for p in index(tile_search_path()).values()]

@@ -9,7 +9,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fab.cli import compute, preview
+    from fab.cli import compute, preview, print_layer
 
     parser = argparse.ArgumentParser(
         prog="multilayer",
@@ -18,6 +18,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     compute.add_parser(sub)
     preview.add_parser(sub)
+    print_layer.add_parser(sub)
     return parser
 
 

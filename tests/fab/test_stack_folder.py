@@ -84,3 +84,17 @@ def test_an_existing_folder_that_is_not_a_stack_is_never_replaced(tmp_path):
     (tmp_path / "empty").mkdir()
     write_stack(_stack(), tmp_path / "empty")  # an empty folder is fine
     read_stack(tmp_path / "empty")
+
+
+def test_written_files_get_ordinary_permissions(tmp_path):
+    from fab.exchange.atomic import atomic_write_text
+
+    old = os.umask(0o022)
+    try:
+        write_stack(_stack(), tmp_path / "st")
+        atomic_write_text(tmp_path / "note.txt", "x")
+    finally:
+        os.umask(old)
+    assert (tmp_path / "st").stat().st_mode & 0o777 == 0o755
+    assert (tmp_path / "st" / "stack.json").stat().st_mode & 0o777 == 0o644
+    assert (tmp_path / "note.txt").stat().st_mode & 0o777 == 0o644

@@ -1,0 +1,176 @@
+"""ALPS RGL encoder: :class:`~drivers.alps.job.AlpsJob` -> job bytes (spec 1.1, 1.2). Pure.
+
+Every command comes from :mod:`drivers.alps.opcodes` through ``command_bytes``; this module only
+decides which commands, in which order, with which values:
+
+1. enter RGL; resolution (+ ppmtomd's stray NUL, ``stray_nul=True``); media; paper code; page
+   length; page width; cassette list (multiPlane only); x / y shift (only when > 0); curl
+   correction; transfer mode; start raster (``00``, as ppmtomd);
+2. per pass: select (ink code, flag 0x80 on the last pass only), then its rows; one backfeed
+   between consecutive passes (``passes - 1`` of them);
+3. end raster, the only eject, leave RGL, reset.
+
+Rows (per pass, as ppmtomd does per plane): packed MSB-first, 1 = deposit; trailing zero bytes
+trimmed; an empty row is only counted, and the count goes out as one ``skip_rows`` just before
+the next data row; PackBits is used only when strictly shorter than the trimmed row; the
+compression command is sent whenever the mode changes, and the mode starts unset at every pass,
+so each pass's first data row carries it; the pass's final data row is sent with ``V``
+(``last_row``), the others with ``W``; trailing blank rows are never sent.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+import numpy as np
+
+from drivers.alps.job import AlpsJob
+from drivers.alps.opcodes import (LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
+                                  RESOLUTION_STRAY_NUL, SELECT_CODE, Compression, Resolution,
+                                  TransferMode, command_bytes)
+from drivers.alps.packbits import packbits_encode
+
+__all__ = ["encode_job", "encode_rows", "MAX_CASSETTES"]
+
+MAX_CASSETTES = 7
+_COLOUR_PLANE_MAX_INKS = 4
+
+
+def _check(job: AlpsJob, codes: Mapping[str, int]) -> None:
+    """Raise ValueError for anything the printer cannot take or this encoder does not write."""
+    if job.dpi not in (300, 600, 1200):
+        raise ValueError(f"dpi must be 300, 600 or 1200, got {job.dpi}")
+    if job.media not in MEDIA:
+        raise ValueError(f"unknown media {job.media!r}; known: {', '.join(MEDIA)}")
+    if job.paper not in PAPER:
+        raise ValueError(f"unknown paper {job.paper!r}; known: {', '.join(PAPER)}")
+    for name in ("page_width_dots", "page_length_dots"):
+        v = getattr(job, name)
+        if not (isinstance(v, (int, np.integer)) and 0 < v <= 0xFFFF):
+            raise ValueError(f"{name} must be an integer in 1..65535, got {v!r}")
+    if min(job.x_shift, job.y_shift) < 0:
+        raise ValueError("negative shifts are not supported (ppmtomd trims the raster instead)")
+    if not job.passes:
+        raise ValueError("a job needs at least one pass")
+    for k, p in enumerate(job.passes):
+        if p.ink not in codes:
+            raise ValueError(f"pass {k}: unknown ink {p.ink!r}; known: {', '.join(codes)}")
+        plane = np.asarray(p.plane)
+        if plane.dtype != bool or plane.ndim != 2:
+            raise ValueError(f"pass {k} ({p.ink}): plane must be a 2-D bool array, got "
+                             f"{plane.dtype} {plane.shape}")
+        if plane.shape[1] != job.page_width_dots or plane.shape[0] > job.page_length_dots:
+            raise ValueError(f"pass {k} ({p.ink}): plane {plane.shape} does not fit the page "
+                             f"({job.page_length_dots} rows x {job.page_width_dots} dots)")
+    spot = sorted({p.ink for p in job.passes} - PROCESS_INKS)
+    if spot and job.dpi != 600:
+        raise ValueError(f"{job.dpi} dpi with spot ink(s) {', '.join(spot)}: the printer prints "
+                         "spot inks at 600 dpi (scan pitch from the cassette barcode), so the job "
+                         "must be 600 x 600")
+    inks = {p.ink for p in job.passes}
+    mode = job.transfer_mode
+    if mode == TransferMode.COLOUR_PLANE:
+        if len(inks) > _COLOUR_PLANE_MAX_INKS:
+            raise ValueError(f"colourPlane takes at most {_COLOUR_PLANE_MAX_INKS} inks, the job "
+                             f"has {len(inks)}: use multiPlane with a cassette list")
+        if job.cassettes:
+            raise ValueError("the cassette list is sent in multiPlane jobs only")
+    elif mode == TransferMode.MULTI_PLANE:
+        if not 0 < len(job.cassettes) <= MAX_CASSETTES or len(inks) > MAX_CASSETTES:
+            raise ValueError(f"multiPlane needs a cassette list of 1..{MAX_CASSETTES} barcodes "
+                             f"and at most {MAX_CASSETTES} inks")
+    else:
+        raise ValueError(f"transfer mode 0x{mode:02X} is not written by this encoder "
+                         "(colourPlane 0x04 or multiPlane 0x08 only: both select each pass)")
+
+
+def encode_rows(plane: np.ndarray) -> bytes:
+    """The row commands of one pass (no select).
+
+    Parameters
+    ----------
+    plane : (rows, cols) bool
+        True = deposit; row 0 is the top of the sheet.
+
+    Returns
+    -------
+    bytes
+        Compression / skip / ``W`` / ``V`` commands; empty for a blank plane.
+    """
+    packed = np.packbits(np.asarray(plane, dtype=bool), axis=1)   # MSB first
+    nonzero = packed != 0
+    data_rows = np.flatnonzero(nonzero.any(axis=1))
+    if data_rows.size == 0:
+        return b""
+    ends = packed.shape[1] - np.argmax(nonzero[:, ::-1], axis=1)  # trim trailing zero bytes
+    last = int(data_rows[-1])
+    out: list[bytes] = []
+    mode, prev = None, -1
+    for r in data_rows.tolist():
+        raw = packed[r, :ends[r]].tobytes()
+        packed_row = packbits_encode(raw)
+        m, body = ((Compression.PACKBITS, packed_row) if len(packed_row) < len(raw)
+                   else (Compression.RAW, raw))
+        if m != mode:
+            out.append(command_bytes("compression", m, 0))
+            mode = m
+        if r - prev > 1:
+            out.append(command_bytes("skip_rows", r - prev - 1))
+        out.append(command_bytes("last_row" if r == last else "row", payload=body))
+        prev = r
+    return b"".join(out)
+
+
+def encode_job(job: AlpsJob, *, stray_nul: bool = True,
+               select_codes: Mapping[str, int] | None = None) -> bytes:
+    """Serialise a job to RGL bytes.
+
+    Parameters
+    ----------
+    job : AlpsJob
+        Planes are (rows <= page_length_dots, page_width_dots) bool in sheet coordinates.
+    stray_nul : bool
+        Send ppmtomd's NUL after the resolution command (every golden has it; the OEM driver
+        does not).
+    select_codes : mapping, optional
+        Extra ink name -> select code entries (e.g. a verified ``"based-white"`` code from a
+        printer profile); :data:`~drivers.alps.opcodes.SELECT_CODE` otherwise.
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    ValueError
+        Unknown names, planes that do not fit the page, spot inks at other than 600 dpi, a
+        transfer mode that does not match the inks or cassette list.
+    """
+    codes = {**SELECT_CODE, **(select_codes or {})}
+    _check(job, codes)
+    out = [command_bytes("enter_rgl"),
+           command_bytes("resolution", Resolution.from_dpi(job.dpi))
+           + (RESOLUTION_STRAY_NUL if stray_nul else b""),
+           command_bytes("media", *MEDIA[job.media]),
+           command_bytes("paper", PAPER[job.paper][0], 0),
+           command_bytes("page_length", job.page_length_dots),
+           command_bytes("page_width", job.page_width_dots)]
+    if job.transfer_mode == TransferMode.MULTI_PLANE:
+        out.append(command_bytes("cassettes", len(job.cassettes), 0,
+                                 payload=bytes(job.cassettes)))
+    if job.x_shift > 0:
+        out.append(command_bytes("x_shift", job.x_shift))
+    if job.y_shift > 0:
+        out.append(command_bytes("y_shift", job.y_shift))
+    out += [command_bytes("curl_correction", 0 if job.curl_correction else 1, 0),
+            command_bytes("transfer_mode", job.transfer_mode),
+            command_bytes("start_raster", 0)]
+    last = len(job.passes) - 1
+    for k, p in enumerate(job.passes):
+        if k:
+            out.append(command_bytes("backfeed", 0, 0))
+        out.append(command_bytes("select_pass", codes[p.ink], LAST_PASS_FLAG if k == last else 0))
+        out.append(encode_rows(p.plane))
+    out += [command_bytes("end_raster"), command_bytes("eject"), command_bytes("leave_rgl"),
+            command_bytes("reset")]
+    return b"".join(out)

@@ -1,0 +1,194 @@
+"""Halftoning: ink coverage in [0, 1] -> bool dot planes (True = deposit).
+
+Two methods, chosen by name through :data:`HALFTONES` (``printer.halftone``):
+
+``"error-diffusion"``
+    Floyd-Steinberg with serpentine scanning (alternate rows run right to left, which removes
+    the diagonal "worms" of raster order). Keeps the finest detail and the lowest noise at every
+    scale. Row by row: the sequential part (the 7/16 carried to the next pixel) is a tight
+    scalar loop over Python floats, the 3/16, 5/16, 1/16 spread to the next row is numpy; only
+    the bounding box of the nonzero coverage is diffused (its edge absorbs error, as the image
+    edge does) and rows with neither coverage nor incoming error are skipped. About 2 s for
+    3600 x 3600 of full coverage.
+``"blue-noise"`` (the module default, :data:`DEFAULT`)
+    A threshold against a 128 x 128 void-and-cluster mask (Ulichney 1993, Gaussian sigma 1.5,
+    generated once per process with a fixed seed, under 1 s, and tiled). Each dot depends
+    only on its own coverage and position, so the result is deterministic, trivially parallel
+    and free of error diffusion's start-up delay at the edges of small shapes (the thin rings
+    and islands of multilayer layers); each ink gets its own toroidal shift and symmetry of the
+    mask (``seed``), so the C, M, Y dots do not correlate. That independence is what the
+    separation's Demichel model assumes (:mod:`drivers.raster.separation`), and it makes the
+    colour insensitive to a few dots of misregistration between passes.
+
+Blue noise is the default because of those two properties; error diffusion is the choice for
+fine texture on large smooth areas.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from functools import lru_cache
+
+import numpy as np
+
+__all__ = ["error_diffuse", "blue_noise_threshold", "blue_noise_mask", "halftone", "HALFTONES",
+           "DEFAULT"]
+
+DEFAULT = "blue-noise"
+
+
+def error_diffuse(coverage: np.ndarray) -> np.ndarray:
+    """Floyd-Steinberg error diffusion with serpentine scanning.
+
+    Parameters
+    ----------
+    coverage : (H, W) float
+        Ink coverage in [0, 1] (values outside are clipped).
+
+    Returns
+    -------
+    (H, W) bool
+        True where a dot is deposited; the mean follows the coverage. Where coverage is 0 no dot
+        is ever set (the incoming error stays below the 0.5 threshold).
+    """
+    full = np.clip(np.asarray(coverage, dtype=np.float64), 0.0, 1.0)
+    out_full = np.zeros(full.shape, dtype=bool)
+    rows, cols = np.flatnonzero(full.any(1)), np.flatnonzero(full.any(0))
+    if rows.size == 0:
+        return out_full
+    box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]   # the image edge absorbs error
+    cov, out = full[box], out_full[box]
+    h, w = cov.shape
+    carry = np.zeros(w)
+    values = [0.0] * w
+    for y in range(h):
+        row = cov[y] + carry
+        if not row.any():
+            carry = np.zeros(w)
+            continue
+        reverse = bool(y & 1)
+        src = (row[::-1] if reverse else row).tolist()
+        c = 0.0
+        for x in range(w):          # the sequential part: v = input + 7/16 of the last error
+            v = src[x] + c
+            values[x] = v
+            c = (v - 1.0 if v >= 0.5 else v) * 0.4375
+        v = np.array(values)
+        dots = v >= 0.5
+        err = v - dots
+        nxt = 0.3125 * err          # straight down 5/16; behind 3/16; ahead 1/16 (scan direction)
+        nxt[:-1] += 0.1875 * err[1:]
+        nxt[1:] += 0.0625 * err[:-1]
+        if reverse:
+            dots, nxt = dots[::-1], nxt[::-1]
+        out[y] = dots
+        carry = nxt
+    return out_full
+
+
+@lru_cache(maxsize=4)
+def blue_noise_mask(size: int = 128, sigma: float = 1.5, seed: int = 0) -> np.ndarray:
+    """Void-and-cluster rank mask.
+
+    Parameters
+    ----------
+    size : int
+        Side of the (toroidal) mask, pixels.
+    sigma : float
+        Gaussian filter of the cluster / void energy, pixels.
+    seed : int
+        Seed of the initial random pattern.
+
+    Returns
+    -------
+    (size, size) float32
+        Thresholds ``(rank + 0.5) / size**2`` in (0, 1), each value once; read-only.
+    """
+    n, total = size, size * size
+    d = np.minimum(np.arange(n), n - np.arange(n))
+    g = np.exp(-d.astype(float) ** 2 / (2 * sigma ** 2))
+    kernel = np.tile(np.outer(g, g), (2, 2))                     # shifted views, no copies
+
+    # score = energy + BIG * bit: argmax is the tightest cluster of ones, argmin the largest void
+    rng = np.random.default_rng(seed)
+    ones = np.zeros((n, n), bool)
+    ones.flat[rng.choice(total, total // 10, replace=False)] = True
+    energy = np.real(np.fft.ifft2(np.fft.fft2(ones) * np.fft.fft2(kernel[:n, :n])))
+    big = 1e6
+    score = energy + big * ones
+
+    def toggle(sc: np.ndarray, p: int, on: bool) -> None:
+        r, c = divmod(p, n)
+        view = kernel[n - r:2 * n - r, n - c:2 * n - c]
+        if on:
+            sc += view
+            sc.flat[p] += big
+        else:
+            sc -= view
+            sc.flat[p] -= big
+
+    while True:                                   # settle: tightest cluster -> largest void
+        c = int(np.argmax(score))
+        toggle(score, c, False)
+        v = int(np.argmin(score))
+        toggle(score, v, True)
+        if v == c:
+            break
+    n_ones = int((score > big / 2).sum())
+    rank = np.zeros(total, dtype=np.int64)
+    sc = score.copy()
+    for r in range(n_ones - 1, -1, -1):           # phase 1: remove clusters, rank down
+        c = int(np.argmax(sc))
+        toggle(sc, c, False)
+        rank[c] = r
+    for r in range(n_ones, total):                # phases 2-3: fill voids, rank up (the void of
+        v = int(np.argmin(score))                 # the ones is the cluster of the zeros)
+        toggle(score, v, True)
+        rank[v] = r
+    mask = ((rank + 0.5) / total).reshape(n, n).astype(np.float32)
+    mask.flags.writeable = False
+    return mask
+
+
+def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
+    """Threshold coverage against the tiled blue-noise mask.
+
+    Parameters
+    ----------
+    coverage : (H, W) float
+        Ink coverage in [0, 1].
+    seed : int
+        Picks the mask's toroidal shift and one of its 8 symmetries: give every ink its own
+        seed so the planes do not correlate.
+
+    Returns
+    -------
+    (H, W) bool
+        ``coverage > threshold``: none at 0, all at 1.
+    """
+    cov = np.asarray(coverage, dtype=np.float32)
+    rng = np.random.default_rng(seed)
+    m = blue_noise_mask()
+    sym = int(rng.integers(8))
+    m = np.rot90(m.T if sym & 4 else m, sym & 3)
+    n = m.shape[0]
+    dy, dx = (int(v) for v in rng.integers(n, size=2))
+    rows = (np.arange(cov.shape[0]) + dy) % n
+    cols = (np.arange(cov.shape[1]) + dx) % n
+    return cov > m[rows[:, None], cols[None, :]]
+
+
+#: Name -> function(coverage, seed) -> bool plane.
+HALFTONES: dict[str, Callable[[np.ndarray, int], np.ndarray]] = {
+    "error-diffusion": lambda coverage, seed=0: error_diffuse(coverage),
+    "blue-noise": blue_noise_threshold,
+}
+
+
+def halftone(coverage: np.ndarray, method: str = DEFAULT, seed: int = 0) -> np.ndarray:
+    """Halftone by method name (a key of :data:`HALFTONES`); see the module docstring."""
+    try:
+        fn = HALFTONES[method]
+    except KeyError:
+        raise ValueError(f"unknown halftone {method!r}; known: {', '.join(HALFTONES)}") from None
+    return fn(coverage, seed)

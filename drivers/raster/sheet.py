@@ -1,0 +1,208 @@
+"""Place a layer on the printer's sheet: resample to dots, centre, choke the white, add marks.
+
+Coordinates are dots at the printer's dpi, rows down the feed direction, on the *page* (the
+printable area the job's page length and width describe; its corner sits
+``PAPER_MARGIN_DOTS`` = (left, top) from the paper's corner, which is how the margins are
+respected: nothing is drawn outside the page, and :attr:`SheetLayout.paper_offset_mm` says where
+the tile lands on the paper).
+
+*Viewer coordinates* are the page as the viewer of the finished model sees it. Everything (tile
+image, registration crosses, corner mark, label text) is laid out there; a mirrored film (printed
+face down, seen through the film) is then flipped left-right as a whole, so the text too reads
+correctly from the viewer's side. *Sheet coordinates* are what the printer prints.
+
+Marks lie outside the tile (``GAP_MM`` clear of it): a registration cross at each corner, the
+same dots in every pass (white and every colour), so stacked passes show their registration; a
+corner bracket at the top-left corner only (asymmetric: shows orientation and which side is up);
+the layer label under the tile, rendered with PIL's default font.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+from scipy import ndimage
+
+from drivers.alps.opcodes import PAPER, PAPER_MARGIN_DOTS
+
+__all__ = ["SheetLayout", "page_dots", "layout_sheet", "resample_nearest", "resample_bilinear",
+           "choke", "marks_plane", "place", "GAP_MM", "ARM_MM"]
+
+MM_PER_INCH = 25.4
+GAP_MM = 2.0      # clear space between the tile edge and any mark
+ARM_MM = 3.0      # half length of a registration cross arm
+LINE_MM = 0.127   # mark line width (3 dots at 600 dpi)
+
+
+def page_dots(paper: str, dpi: int) -> tuple[int, int]:
+    """(rows, cols) of the printable page; the table is at 600 dpi (300: halved, 1200: x2 wide)."""
+    size = PAPER[paper][1]
+    if size is None:
+        raise ValueError(f"paper {paper!r} has no fixed size")
+    cols, rows = size
+    if dpi == 300:
+        return rows // 2, cols // 2
+    return rows, cols * (2 if dpi == 1200 else 1)
+
+
+@dataclass(frozen=True)
+class SheetLayout:
+    """Where the tile lies on the page (dots; see the module docstring for the coordinates)."""
+
+    dpi: int
+    paper: str
+    page_rows: int
+    page_cols: int
+    tile_rows: int
+    tile_cols: int
+    row0: int
+    col0_view: int
+    mirror: bool
+
+    @property
+    def tile_box(self) -> tuple[int, int, int, int]:
+        """(row0, col0, rows, cols) of the tile in sheet coordinates."""
+        col0 = self.page_cols - self.col0_view - self.tile_cols if self.mirror else self.col0_view
+        return self.row0, col0, self.tile_rows, self.tile_cols
+
+    @property
+    def paper_offset_mm(self) -> tuple[float, float]:
+        """(x, y) of the tile box's top-left corner from the paper's top-left corner, mm."""
+        left, top = PAPER_MARGIN_DOTS.get(self.paper, PAPER_MARGIN_DOTS["default"])
+        scale = 600 / self.dpi
+        r0, c0, _, _ = self.tile_box
+        return ((left + c0 * scale) * MM_PER_INCH / 600, (top + r0 * scale) * MM_PER_INCH / 600)
+
+
+def _dots(mm: float, dpi: int) -> int:
+    return max(1, int(round(mm / MM_PER_INCH * dpi)))
+
+
+def layout_sheet(width_mm: float, height_mm: float, dpi: int, paper: str,
+                 mirror: bool = False) -> SheetLayout:
+    """Centre a tile of the given size (mm) on the page, with room for the marks around it."""
+    rows, cols = page_dots(paper, dpi)
+    th, tw = _dots(height_mm, dpi), _dots(width_mm, dpi)
+    room = _dots(GAP_MM + 2 * ARM_MM, dpi)
+    if th + 2 * room > rows or tw + 2 * room > cols:
+        raise ValueError(f"a {width_mm:g} x {height_mm:g} mm tile and its marks "
+                         f"({tw + 2 * room} x {th + 2 * room} dots) do not fit the {paper} page "
+                         f"({cols} x {rows} dots at {dpi} dpi)")
+    return SheetLayout(dpi, paper, rows, cols, th, tw, (rows - th) // 2, (cols - tw) // 2, mirror)
+
+
+def _centres(n_out: int, pitch_mm: float, dpi: int) -> np.ndarray:
+    """Dot centres in layer-pixel units (pixel k spans [k, k + 1))."""
+    return (np.arange(n_out) + 0.5) * (MM_PER_INCH / dpi) / pitch_mm
+
+
+def resample_nearest(values: np.ndarray, pitch_mm: float, shape: tuple[int, int],
+                     dpi: int, fill=0) -> np.ndarray:
+    """Nearest-neighbour resampling of a (h, w, ...) layer array to ``shape`` dots.
+
+    The tile's corner is the layer's pixel (0, 0) corner; dots past the image get ``fill``.
+    """
+    values = np.asarray(values)
+    ri = np.floor(_centres(shape[0], pitch_mm, dpi)).astype(np.int64)
+    ci = np.floor(_centres(shape[1], pitch_mm, dpi)).astype(np.int64)
+    out = values[np.minimum(ri, values.shape[0] - 1)][:, np.minimum(ci, values.shape[1] - 1)]
+    out[ri >= values.shape[0]] = fill
+    out[:, ci >= values.shape[1]] = fill
+    return out
+
+
+def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int], dpi: int,
+                      valid: np.ndarray | None = None) -> np.ndarray:
+    """Bilinear resampling of (h, w, C) float channels (colour or ink coverage) to dots.
+
+    Pixels where ``valid`` is False (no ink: their colour means nothing) first take the value of
+    the nearest valid pixel, so edges are not pulled towards it. When a dot is larger than 1.5
+    layer pixels the layer is box-filtered first (area average). Returns (rows, cols, C) float32.
+    """
+    v = np.asarray(values, dtype=np.float32)
+    if valid is not None and not valid.all():
+        if not valid.any():
+            return np.zeros(tuple(shape) + v.shape[2:], np.float32)
+        idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+        v = v[idx[0], idx[1]]
+    ratio = MM_PER_INCH / dpi / pitch_mm
+    if ratio > 1.5:
+        size = (int(round(ratio)),) * 2 + (1,) * (v.ndim - 2)
+        v = ndimage.uniform_filter(v, size=size, mode="nearest")
+    out = v
+    for axis, n in ((0, shape[0]), (1, shape[1])):
+        u = np.clip(_centres(n, pitch_mm, dpi) - 0.5, 0, v.shape[axis] - 1)
+        i0 = np.floor(u).astype(np.int64)
+        i1 = np.minimum(i0 + 1, v.shape[axis] - 1)
+        f = (u - i0).astype(np.float32).reshape((-1,) + (1,) * (out.ndim - 1 - axis))
+        out = np.take(out, i0, axis) * (1 - f) + np.take(out, i1, axis) * f
+    return out.astype(np.float32)
+
+
+def choke(mask: np.ndarray, dots: int) -> np.ndarray:
+    """Erode a (rows, cols) bool mask by a disk of radius ``dots`` (outside the array = False).
+
+    A dot survives when no False dot lies within ``dots`` (Euclidean) of it, so the white
+    underbase stays that far inside the colour everywhere, the tile edge included.
+    """
+    mask = np.asarray(mask, bool)
+    if dots <= 0 or not mask.any():
+        return mask.copy()
+    rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
+    r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1     # work on the bounding box
+    out = np.zeros_like(mask)
+    dist = ndimage.distance_transform_edt(np.pad(mask[r0:r1, c0:c1], 1))
+    out[r0:r1, c0:c1] = dist[1:-1, 1:-1] > dots
+    return out
+
+
+def _text_bitmap(text: str, dpi: int) -> np.ndarray:
+    """(h, w) bool bitmap of ``text`` in PIL's default font, about 2.5 mm high."""
+    size = _dots(2.5, dpi)
+    try:                                    # scalable default font (Pillow >= 10.1, FreeType)
+        font, scale = ImageFont.load_default(size=size), 1
+    except (TypeError, ImportError, OSError):
+        font, scale = ImageFont.load_default(), max(1, size // 11)   # 11 px bitmap font
+    _, _, right, bottom = font.getbbox(text)
+    im = Image.new("L", (max(1, int(right)), max(1, int(bottom))))
+    ImageDraw.Draw(im).text((0, 0), text, fill=255, font=font)
+    return (np.asarray(im) >= 128).repeat(scale, 0).repeat(scale, 1)
+
+
+def marks_plane(layout: SheetLayout, label: str | None = None,
+                registration: bool = True) -> np.ndarray:
+    """The marks of one sheet: (page_rows, page_cols) bool in sheet coordinates.
+
+    Parameters
+    ----------
+    layout : SheetLayout
+    label : str, optional
+        Text under the tile's bottom-left corner (e.g. the layer number).
+    registration : bool
+        Draw the four corner crosses and the top-left corner bracket.
+    """
+    L = layout
+    page = np.zeros((L.page_rows, L.page_cols), bool)
+    gap, arm, w = _dots(GAP_MM, L.dpi), _dots(ARM_MM, L.dpi), _dots(LINE_MM, L.dpi)
+    r0, c0, r1, c1 = L.row0, L.col0_view, L.row0 + L.tile_rows, L.col0_view + L.tile_cols
+    if registration:
+        for cy in (r0 - gap - arm, r1 + gap + arm):
+            for cx in (c0 - gap - arm, c1 + gap + arm):
+                page[cy - arm:cy + arm + 1, cx - w // 2:cx - w // 2 + w] = True
+                page[cy - w // 2:cy - w // 2 + w, cx - arm:cx + arm + 1] = True
+        page[r0 - gap - w:r0 - gap, c0:c0 + 2 * arm] = True      # corner bracket, top-left only
+        page[r0:r0 + 2 * arm, c0 - gap - w:c0 - gap] = True
+    if label:
+        text = _text_bitmap(label, L.dpi)[:2 * arm, :L.tile_cols]     # within the mark room
+        page[r1 + gap:r1 + gap + text.shape[0], c0:c0 + text.shape[1]] |= text
+    return page[:, ::-1].copy() if L.mirror else page
+
+
+def place(tile_plane: np.ndarray, layout: SheetLayout) -> np.ndarray:
+    """Put a (tile_rows, tile_cols) plane in viewer coordinates onto the page (sheet coords)."""
+    page = np.zeros((layout.page_rows, layout.page_cols), bool)
+    r0, c0, rows, cols = layout.tile_box
+    page[r0:r0 + rows, c0:c0 + cols] = tile_plane[:, ::-1] if layout.mirror else tile_plane
+    return page

@@ -1,0 +1,125 @@
+"""Byte transports to printers, chosen by URI scheme; backends are imported only when used.
+
+==========================================  ===================================================
+``usb://VID:PID[/serial]``                  pyusb (hex ids: ``usb://044e:2002``)
+``serial:`` + any pyserial URL              ``serial:/dev/ttyUSB0``, ``serial:socket://h:p``,
+                                            ``serial:loop://``, ``serial:alpssim://`` (simulator)
+``file://PATH``                             the job written atomically to PATH on close
+``sim://MODEL[?fault=..&after=N&...]``      the simulated printer (:mod:`drivers.alps.simulator`)
+==========================================  ===================================================
+
+``sim://`` query keys: ``fault`` (comma-separated names from
+:data:`drivers.alps.simulator.FAULTS`), ``after`` (data chunks handled normally before the
+fault), ``delay_s`` (slow_ack), ``ink`` (ribbon_out), ``cassettes`` (comma-separated inks),
+``out`` (folder for PNGs), ``polls_per_pass``, ``decode`` / ``render`` (0/1), ``render_dpi``.
+Example: ``sim://alps-md5500?fault=nak,slow_ack&after=2&delay_s=0.05&out=/tmp/prints``.
+
+Pyusb and pyserial are optional (the ``hardware`` extra): a missing one raises
+:class:`~drivers.transports.errors.MissingDependency` with the pip command, only when used.
+"""
+
+from __future__ import annotations
+
+import importlib
+from urllib.parse import parse_qs, urlsplit
+
+from .base import Transport
+from .errors import (DeviceBusy, DeviceNotFound, Disconnected, MissingDependency, PermissionDenied,
+                     PrinterFault, ProtocolError, ShortWrite, TransportError, TransportTimeout)
+
+__all__ = [
+    "open_transport", "parse_usb_uri", "SCHEMES", "Transport", "TransportError", "DeviceNotFound",
+    "PermissionDenied", "DeviceBusy", "TransportTimeout", "Disconnected", "ShortWrite",
+    "ProtocolError", "PrinterFault", "MissingDependency",
+]
+
+#: Scheme -> (module, usage).
+SCHEMES: dict[str, tuple[str, str]] = {
+    "usb": ("drivers.transports.usb", "usb://VID:PID[/serial]  (hex ids, e.g. usb://044e:2002)"),
+    "serial": ("drivers.transports.serial",
+               "serial:<pyserial url>  (serial:/dev/ttyUSB0, serial:socket://host:port, "
+               "serial:loop://)"),
+    "file": ("drivers.transports.file", "file://PATH  (the job is written atomically on close)"),
+    "sim": ("drivers.transports.sim",
+            "sim://MODEL[?fault=NAME&after=N&delay_s=S&ink=INK&out=DIR]  (simulated printer)"),
+}
+
+
+def _usage() -> str:
+    return "; ".join(usage for _, usage in SCHEMES.values())
+
+
+def parse_usb_uri(uri: str) -> tuple[int, int, str | None]:
+    """``usb://044e:2002/SERIAL`` -> (0x044E, 0x2002, "SERIAL")."""
+    rest = uri[len("usb://"):] if uri.lower().startswith("usb://") else uri
+    ids, _, serial = rest.partition("/")
+    vid_text, sep, pid_text = ids.partition(":")
+    try:
+        if not sep:
+            raise ValueError
+        vid, pid = int(vid_text, 16), int(pid_text, 16)
+        if not (0 <= vid <= 0xFFFF and 0 <= pid <= 0xFFFF):
+            raise ValueError
+    except ValueError:
+        raise ValueError(f"bad USB address {uri!r}: expected usb://VID:PID[/serial] with "
+                         f"hexadecimal ids, e.g. usb://044e:2002") from None
+    return vid, pid, (serial or None)
+
+
+def _serial_url(uri: str) -> str:
+    if uri.lower().startswith("serial+"):
+        return uri[len("serial+"):]
+    rest = uri[len("serial:"):]
+    if rest.startswith("///"):        # serial:///dev/ttyUSB0
+        rest = rest[2:]
+    if not rest:
+        raise ValueError(f"bad serial address {uri!r}: expected serial:<pyserial url>, "
+                         f"e.g. serial:/dev/ttyUSB0 or serial:socket://host:port")
+    return rest
+
+
+def open_transport(uri: str, *, timeout_s: float = 10.0, **options) -> Transport:
+    """Open the transport a URI names.
+
+    Parameters
+    ----------
+    uri : str
+        See the module docstring for the schemes.
+    timeout_s : float
+        Deadline for opening (and the backend's default I/O deadline).
+    **options
+        Passed to the backend constructor (e.g. ``baudrate=`` for serial, ``backend=`` for a
+        pyusb backend object, ``simulator=`` for an existing :class:`SimulatedAlps`).
+
+    Raises
+    ------
+    ValueError
+        Unknown scheme or malformed URI (the message lists the schemes).
+    TransportError
+        The backend could not open the device (see its subclasses).
+    """
+    text = str(uri)
+    lower = text.lower()
+    if lower.startswith("serial:") or lower.startswith("serial+"):
+        scheme = "serial"
+    elif "://" in text:
+        scheme = lower.split("://", 1)[0]
+    else:
+        scheme = ""
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown transport {text!r}: supported schemes are {_usage()}")
+    module = importlib.import_module(SCHEMES[scheme][0])
+    if scheme == "usb":
+        vid, pid, serial = parse_usb_uri(text)
+        return module.UsbTransport(vid, pid, serial, timeout_s=timeout_s, **options)
+    if scheme == "serial":
+        return module.SerialTransport(_serial_url(text), timeout_s=timeout_s, **options)
+    if scheme == "file":
+        path = text[len("file://"):]
+        if not path:
+            raise ValueError(f"bad file address {text!r}: expected file://PATH")
+        return module.FileTransport(path, **options)
+    parts = urlsplit(text)
+    query = {k: v[-1] for k, v in parse_qs(parts.query, keep_blank_values=True).items()}
+    model = parts.netloc or parts.path.lstrip("/") or "alps-md5500"
+    return module.SimTransport.from_query(model, query, name=text, **options)

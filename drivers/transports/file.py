@@ -1,0 +1,109 @@
+"""``file://PATH``: the job written to a file, atomically.
+
+Bytes go to a hidden temporary file beside PATH; :meth:`FileTransport.close` flushes, fsyncs and
+renames it to PATH (and fsyncs the folder), so PATH either does not exist or holds the complete
+job. Leaving the ``with`` block by an exception, or :meth:`FileTransport.abort`, discards the
+temporary file. A file never answers: :attr:`readable` is False, ``drain`` returns nothing and
+``read`` raises at once.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from pathlib import Path
+
+from .base import Transport
+from .errors import TransportError, TransportTimeout, error_for_errno
+
+__all__ = ["FileTransport", "file_mode"]
+
+
+def file_mode() -> int:
+    """Permissions an ordinary new file gets here (0o666 minus the umask; mkstemp uses 0o600)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask
+
+
+class FileTransport(Transport):
+    """Collect writes in ``PATH.<random>.part`` and publish them as ``PATH`` on close."""
+
+    readable = False
+
+    def __init__(self, path: str | os.PathLike, **_ignored):
+        self.path = Path(path)
+        super().__init__(f"file://{self.path}")
+        folder = self.path.parent
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=folder)
+        except OSError as exc:
+            raise error_for_errno(self.name, exc.errno, f"cannot create a file in {folder}: "
+                                  f"{exc.strerror}") from exc
+        self.temp_path = Path(tmp)
+        self._fh = os.fdopen(fd, "wb")
+
+    def _write(self, data: bytes, timeout_s: float) -> int:
+        try:
+            self._fh.write(data)
+        except OSError as exc:
+            raise error_for_errno(self.name, exc.errno, f"write failed: {exc.strerror}") from exc
+        return len(data)
+
+    def _read_some(self, max_n: int, timeout_s: float) -> bytes:   # pragma: no cover - see read
+        return b""
+
+    def read(self, n: int, timeout_s: float) -> bytes:
+        self._check_open()
+        if n <= 0:
+            return b""
+        raise TransportTimeout(self.name, f"a file never answers (awaited {n} byte(s))",
+                               advice="use a link that does not read replies (RawLink), or a "
+                                      "printer transport")
+
+    def _drain(self) -> bytes:
+        return b""
+
+    def _close(self) -> None:
+        try:
+            self._fh.flush()
+            os.fsync(self._fh.fileno())
+            self._fh.close()
+            os.chmod(self.temp_path, file_mode())
+            os.replace(self.temp_path, self.path)
+        except OSError as exc:
+            self._discard()
+            raise TransportError(self.name, f"could not publish the job: {exc}") from exc
+        try:
+            dir_fd = os.open(self.path.parent, os.O_RDONLY)
+        except OSError:
+            return
+        try:
+            os.fsync(dir_fd)
+        except OSError:
+            pass
+        finally:
+            os.close(dir_fd)
+
+    def _discard(self) -> None:
+        try:
+            self._fh.close()
+        except OSError:
+            pass
+        try:
+            self.temp_path.unlink()
+        except FileNotFoundError:
+            pass
+
+    def abort(self) -> None:
+        """Discard everything written; PATH is left untouched."""
+        if not self._closed:
+            self._closed = True
+            self._discard()
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.abort()
+        else:
+            self.close()

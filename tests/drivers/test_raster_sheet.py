@@ -1,0 +1,75 @@
+"""Sheet placement: page sizes, centring, resampling, choke, marks and mirroring."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy import ndimage
+
+from drivers.raster.sheet import (choke, layout_sheet, marks_plane, page_dots, place,
+                                  resample_bilinear, resample_nearest)
+
+
+def test_page_dots_by_resolution():
+    assert page_dots("a4", 600) == (6372, 4800)
+    assert page_dots("a4", 300) == (3186, 2400)
+    assert page_dots("a4", 1200) == (6372, 9600)
+    with pytest.raises(ValueError):
+        page_dots("custom", 600)
+
+
+def test_layout_centres_the_tile_and_knows_the_paper_position():
+    lay = layout_sheet(101.6, 101.6, 600, "a4")
+    assert (lay.tile_rows, lay.tile_cols) == (2400, 2400)
+    assert lay.tile_box == (1986, 1200, 2400, 2400)
+    x, y = lay.paper_offset_mm
+    assert x == pytest.approx((80 + 1200) * 25.4 / 600)
+    assert y == pytest.approx((284 + 1986) * 25.4 / 600)
+    odd = layout_sheet(50.0, 30.0, 600, "a4", mirror=True)
+    r0, c0, rows, cols = odd.tile_box
+    assert c0 == odd.page_cols - odd.col0_view - cols
+    with pytest.raises(ValueError, match="do not fit"):
+        layout_sheet(200.0, 200.0, 600, "a4")
+
+
+def test_resample_nearest_and_bilinear():
+    img = np.arange(12, dtype=float).reshape(3, 4)
+    out = resample_nearest(img, 1.0, (7, 10), 25.4 * 2, fill=-1)     # 0.5 mm dots over 1 mm px
+    assert out[0, 0] == 0 and out[5, 7] == img[2, 3] and (out[6] == -1).all()
+    assert (out[:, 8:] == -1).all()
+    lin = resample_bilinear(np.dstack([img]), 1.0, (6, 8), 25.4 * 2)[..., 0]
+    assert lin[1, 1] == pytest.approx(img[0, 0] + 0.25 * (1 + 4))    # 0.25 px past pixel 0
+    valid = np.ones((3, 4), bool)
+    valid[:, 3] = False
+    filled = resample_bilinear(np.dstack([img]), 1.0, (6, 8), 25.4 * 2, valid=valid)[..., 0]
+    assert filled[:, 6:].max() <= img[:, 2].max()                    # the invalid column ignored
+
+
+@pytest.mark.parametrize("r", [0, 1, 2, 4])
+def test_choke_is_a_disk_erosion(r):
+    rng = np.random.default_rng(r)
+    mask = ndimage.binary_dilation(rng.random((120, 90)) < 0.02, iterations=6)
+    mask[:, :5] = True                                              # touches the border
+    yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
+    expected = (ndimage.binary_erosion(mask, structure=yy ** 2 + xx ** 2 <= r ** 2,
+                                       border_value=0) if r else mask)
+    assert np.array_equal(choke(mask, r), expected)
+
+
+def test_marks_outside_the_tile_and_mirrored_as_a_whole():
+    lay = layout_sheet(101.6, 101.6, 600, "a4")
+    marks = marks_plane(lay, "layer 7")
+    r0, c0, rows, cols = lay.tile_box
+    assert not marks[r0 - 40:r0 + rows + 40, c0 - 40:c0 + cols + 40].any()
+    quads = [marks[:r0, :c0], marks[:r0, c0 + cols:], marks[r0 + rows:, :c0],
+             marks[r0 + rows:, c0 + cols:]]
+    assert all(q.any() for q in quads)
+    above, left = marks[:r0, c0:c0 + cols], marks[r0:r0 + rows, :c0]   # the corner bracket:
+    assert above[:, :cols // 2].any() and not above[:, cols // 2:].any()  # top-left corner only
+    assert left[:rows // 2].any() and not left[rows // 2:].any()
+    mirrored = marks_plane(layout_sheet(101.6, 101.6, 600, "a4", mirror=True), "layer 7")
+    assert np.array_equal(mirrored, marks[:, ::-1])
+    tile = np.zeros((rows, cols), bool)
+    tile[:10, :20] = True
+    m = layout_sheet(101.6, 101.6, 600, "a4", mirror=True)
+    assert place(tile, m)[r0:r0 + 10, c0 + cols - 20:c0 + cols].all()
