@@ -10,4 +10,6 @@ fi
 .venv/bin/multilayer compute examples/spot/spot_triangulated.obj --view +x --layers 9 \
   --tile borosilicate-4in --out out/spot
 .venv/bin/multilayer preview out/spot
+.venv/bin/multilayer print out/spot --printer alps-md5500 --dry-run --yes --jobs-dir out/jobs
 echo "Layer images: out/spot/layer_*.png; views and contact sheet: out/spot/preview/"
+echo "Dry-run print (simulated ALPS MD-5500): out/jobs/*/dry-run/ (tile_NN.png, assembled_*.png, assembled_sheet.png)"

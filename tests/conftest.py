@@ -1,23 +1,15 @@
-"""Shared test fixtures: where the real data lives, and placed meshes at test resolution."""
+"""Session fixtures shared by every test folder (helpers live in tests/testdata.py)."""
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
 
 import pytest
 
-ROOT = Path(__file__).resolve().parents[1]
-SHARED_DATA = ROOT.parent / "shared" / "data"
-MESHES = SHARED_DATA / "meshes"
-EXAMPLE_SPOT = ROOT / "examples" / "spot" / "spot_triangulated.obj"
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # make tests/testdata.py importable
 
-
-def shared(*parts: str) -> Path:
-    """Path into ../shared/data; skips the test when that folder is not beside the checkout."""
-    path = SHARED_DATA.joinpath(*parts)
-    if not path.exists():
-        pytest.skip(f"{path} not available")
-    return path
+from testdata import EXAMPLE_SPOT, shared  # noqa: E402
 
 
 @pytest.fixture(scope="session")
@@ -28,14 +20,3 @@ def spot_path() -> Path:
 @pytest.fixture(scope="session")
 def bob_path() -> Path:
     return shared("meshes", "bob", "bob_tri.obj")
-
-
-def placed(mesh_path: Path, view: str, resolution: int, layers: int = 9, tile: str = "borosilicate-4in"):
-    """(mesh in stack mm, Geometry, Placement) for a mesh file on a tile profile."""
-    from fab.exchange.mesh_files import load_mesh
-    from fab.pipeline import place_surface
-    from fab.placement import parse_view
-    from profiles import load_tile
-
-    p = place_surface(load_mesh(mesh_path), parse_view(view), load_tile(tile), layers, resolution)
-    return p.mesh, p.geometry, p.placement

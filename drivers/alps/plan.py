@@ -38,7 +38,7 @@ from drivers.raster import sheet
 from drivers.raster.halftone import halftone as do_halftone
 from drivers.raster.separation import separate
 
-__all__ = ["LayerPlan", "plan_layer", "COLOUR_ORDER"]
+__all__ = ["LayerPlan", "plan_layer", "pass_inks", "COLOUR_ORDER"]
 
 COLOUR_ORDER = ("cyan", "magenta", "yellow", "black")
 
@@ -93,6 +93,19 @@ def _check(printer: Any, inks: tuple[str, ...], mirror: bool) -> str:
             "Print front-viewed (mirror=False), set white_passes = 0, or give a verified "
             "based_white_code in the printer profile.")
     return "based-white"
+
+
+def pass_inks(printer: Any, mirror: bool | None = None) -> list[str]:
+    """The inks of a sheet's passes in print order (what :func:`plan_layer` will print).
+
+    Cheap (no image work), so a print job can list every tile's passes before planning any.
+    Raises ValueError for a profile :func:`plan_layer` would refuse.
+    """
+    mirror = bool(printer.mirror if mirror is None else mirror)
+    inks = tuple(i for i in COLOUR_ORDER if i in printer.colour_inks)
+    inks += tuple(i for i in printer.colour_inks if i not in inks)
+    whites = [_check(printer, tuple(printer.colour_inks), mirror)] * int(printer.white_passes)
+    return list(inks) + whites if mirror else whites + list(inks)
 
 
 def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
@@ -150,8 +163,7 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
     marks = sheet.marks_plane(layout, f"layer {layer_index}  {tile.id}",
                               registration=bool(printer.registration_marks))
     planes = {name: sheet.place(p, layout) | marks for name, p in tile_planes.items()}
-    whites = [white_ink] * int(printer.white_passes)
-    order = list(inks) + whites if mirror else whites + list(inks)
+    order = pass_inks(printer, mirror)
     passes = [Pass(name, planes[name]) for name in order]
 
     distinct = list(dict.fromkeys(order))

@@ -29,6 +29,13 @@ Faults (``fault=`` one name or several; ``after=N`` = data chunks handled normal
                                   late
 ================================  =============================================================
 
+**Ledger.** With ``out``, every job the printer starts printing appends one JSON line to
+``out/printed.jsonl`` (:data:`LEDGER_NAME`): ``{"sha256", "utc", "index", "bytes", "inks",
+"outcome"}`` (outcome ``printed``, or ``ribbon_out`` for a print that stops at an empty ribbon).
+The line is flushed and fsynced *before* the ACK of the job's last chunk is queued: a real
+printer prints once it has the data, so the ledger line is the "it printed" fact, and it
+survives the host process being killed at any point after it (:func:`read_ledger`).
+
 A host read while nothing is owed sets :attr:`~SimulatedAlps.wedged` (the real interface wedges
 until replugged): the simulator then stays silent until :meth:`~SimulatedAlps.power_cycle`.
 Non-blocking drains (:meth:`~SimulatedAlps.host_drain`) are tolerated, as the spec prescribes a
@@ -37,12 +44,15 @@ drain at open.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import tempfile
 import time
 from collections import deque
 from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 
 import numpy as np
@@ -53,7 +63,7 @@ from .opcodes import CASSETTE_BARCODE, LINK, MAX_CHUNK, StatusState, command_byt
 from .status import encode_status
 
 __all__ = ["SimulatedAlps", "PrintRecord", "RejectedJob", "FAULTS", "MODELS", "TRAILER",
-           "DEFAULT_CASSETTES"]
+           "DEFAULT_CASSETTES", "LEDGER_NAME", "read_ledger"]
 
 FAULTS = ("nak", "nak_always", "no_answer_after_misfeed", "ribbon_out", "cable_pulled",
           "slow_ack")
@@ -63,6 +73,24 @@ MODELS = {"alps-md5500": "packet", "alps-md5000": "raw"}
 TRAILER = command_bytes("leave_rgl") + command_bytes("reset")
 DEFAULT_CASSETTES = ("white", "cyan", "magenta", "yellow", "black")
 _ONE_SHOT = {"nak", "no_answer_after_misfeed", "cable_pulled"}
+#: The append-only record of started prints in the ``out`` folder.
+LEDGER_NAME = "printed.jsonl"
+
+
+def read_ledger(out: str | os.PathLike) -> list[dict]:
+    """The lines of ``out/printed.jsonl`` (empty if there is none); a torn last line is ignored."""
+    path = Path(out) / LEDGER_NAME
+    try:
+        text = path.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        return []
+    lines = []
+    for line in text.splitlines():
+        try:
+            lines.append(json.loads(line))
+        except json.JSONDecodeError:
+            continue
+    return lines
 
 
 @dataclass
@@ -272,9 +300,25 @@ class SimulatedAlps:
                                   if ink is not None and ink not in have), None)
             if self._fail_at is not None:
                 self._current.outcome = "ribbon_out"
+            self._write_ledger(self._current)
+            if self._fail_at is not None:
                 self.failed.append(self._current)
             else:
                 self._finish_record(self._current)
+
+    def _write_ledger(self, record: PrintRecord) -> None:
+        """Append the record's line to ``out/printed.jsonl``, flushed and fsynced."""
+        if self.out is None:
+            return
+        self.out.mkdir(parents=True, exist_ok=True)
+        line = json.dumps({"sha256": hashlib.sha256(record.data).hexdigest(),
+                           "utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+                           "index": record.index, "bytes": len(record.data),
+                           "inks": record.inks, "outcome": record.outcome}, sort_keys=True)
+        with open(self.out / LEDGER_NAME, "a", encoding="utf-8") as fh:
+            fh.write(line + "\n")
+            fh.flush()
+            os.fsync(fh.fileno())
 
     # ------------------------------------------------------------------ host side
     def _reply(self, data: bytes, delay_s: float = 0.0) -> None:
@@ -383,8 +427,8 @@ class SimulatedAlps:
             return
         self.chunk_sizes.append(len(payload))
         delay = self.delay_s if late and "slow_ack" in self._armed else 0.0
+        self._add_job_bytes(payload)          # may complete a job: its ledger line comes first
         self._reply(bytes((LINK["ack"],)), delay)
-        self._add_job_bytes(payload)
 
     def _receive_raw(self, data: bytes) -> int:
         if "cable_pulled" in self._armed and self._chunks == self.after:

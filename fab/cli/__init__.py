@@ -9,7 +9,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fab.cli import compute, preview, print_layer
+    from fab.cli import compute, preview, print_layer, print_stack
 
     parser = argparse.ArgumentParser(
         prog="multilayer",
@@ -19,6 +19,8 @@ def build_parser() -> argparse.ArgumentParser:
     compute.add_parser(sub)
     preview.add_parser(sub)
     print_layer.add_parser(sub)
+    print_stack.add_parser(sub)
+    print_stack.add_jobs_parser(sub)
     return parser
 
 

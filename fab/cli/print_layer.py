@@ -43,6 +43,7 @@ def _load_layer(args, load_tile):
     """(rgba, pitch_mm, tile, label) from a stack folder or a PNG."""
     from PIL import Image
 
+    from drivers.jobs.tile_driver import check_stack_fits_tile
     from fab.exchange.stack_folder import read_stack
 
     source = Path(args.source)
@@ -51,10 +52,7 @@ def _load_layer(args, load_tile):
         if not 0 <= args.layer < stack.n_layers:
             raise ValueError(f"{source}: --layer {args.layer} out of range (the stack has {stack.n_layers} layers)")
         tile = load_tile(args.tile or stack.tile.get("id", ""))
-        width = stack.width_px * stack.pixel_pitch_mm
-        if abs(width - tile.width_mm) > max(stack.pixel_pitch_mm, 0.01 * tile.width_mm):
-            raise ValueError(f"{source}: the stack is {width:.1f} mm wide but tile {tile.id} is "
-                             f"{tile.width_mm:.1f} mm: compute it for this tile")
+        check_stack_fits_tile(stack, tile, str(source))
         return stack.images[args.layer], stack.pixel_pitch_mm, tile, f"{source} layer {args.layer}"
     if not args.tile:
         raise ValueError(f"{source}: an image needs --tile (which tile it covers)")
@@ -70,6 +68,7 @@ def _load_layer(args, load_tile):
 def run(args: argparse.Namespace) -> int:
     from drivers.alps.plan import plan_layer
     from drivers.alps.send import print_deadline_s, send_job
+    from drivers.jobs.operator import progress_bar
     from drivers.transports.errors import TransportError
     from fab.exchange.atomic import atomic_write_bytes
     from fab.exchange.stack_folder import StackFormatError
@@ -99,8 +98,8 @@ def run(args: argparse.Namespace) -> int:
 
     def progress(sent: int, total: int) -> None:
         if not args.quiet:
-            bar = "#" * int(24 * sent / max(total, 1))
-            sys.stderr.write(f"\r   sending [{bar:<24}] {sent / 1e6:6.2f} / {total / 1e6:.2f} MB")
+            bar = progress_bar(sent / max(total, 1))
+            sys.stderr.write(f"\r   sending {bar} {sent / 1e6:6.2f} / {total / 1e6:.2f} MB")
             if sent >= total:
                 sys.stderr.write("\n")
             sys.stderr.flush()

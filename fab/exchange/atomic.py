@@ -12,7 +12,8 @@ import tempfile
 from pathlib import Path
 from typing import Iterator
 
-__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_directory"]
+__all__ = ["atomic_write_bytes", "atomic_write_text", "atomic_directory",
+           "atomic_replace_with_backup"]
 
 
 def _umask() -> int:
@@ -79,6 +80,8 @@ def atomic_directory(path: str | os.PathLike, overwrite: bool = True) -> Iterato
                     os.fsync(fh.fileno())
         old = None
         if path.exists():
+            if not overwrite:  # someone created it while we were writing: never take theirs
+                raise FileExistsError(f"{path}: already exists")
             old = path.with_name(f".{path.name}.old-{os.getpid()}")
             os.replace(path, old)
         os.replace(tmp, path)
@@ -88,3 +91,36 @@ def atomic_directory(path: str | os.PathLike, overwrite: bool = True) -> Iterato
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+
+
+def atomic_replace_with_backup(path: str | os.PathLike, data: bytes, *,
+                               backup: bool = True) -> None:
+    """Replace ``path`` with ``data`` CUPS-style, keeping the previous file as ``<name>.bak``.
+
+    The steps are those of CUPS's control files: write ``<name>.new``, flush and fsync it,
+    rename the live file to ``<name>.bak``, rename ``.new`` over the live name, fsync the folder.
+    A crash at any step leaves either the live file or the backup intact (plus possibly a
+    complete or partial ``.new``, which readers must ignore).
+
+    Parameters
+    ----------
+    path : path-like
+        The live file.
+    data : bytes
+        Its new content.
+    backup : bool
+        Rotate the live file to ``.bak`` (the default). With ``False`` the live file is replaced
+        directly and an existing ``.bak`` is kept: use it when the live file is known to be
+        corrupt, so that it does not overwrite a good backup.
+    """
+    path = Path(path)
+    new, bak = path.with_name(path.name + ".new"), path.with_name(path.name + ".bak")
+    fd = os.open(new, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o666)
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    if backup and path.exists():
+        os.replace(path, bak)
+    os.replace(new, path)
+    _fsync_dir(path.parent)

@@ -154,7 +154,8 @@ def test_render_and_pngs_written_atomically(tmp_path):
         assert image.ndim == 3 and image.shape[2] == 3 and np.isfinite(image).all()
         png = np.asarray(Image.open(record.paths[kind]))
         assert png.shape[:2] == image.shape[:2]
-    assert sorted(p.name for p in out.iterdir()) == ["job-000-film.png", "job-000-reflected.png"]
+    assert sorted(p.name for p in out.iterdir()) == ["job-000-film.png", "job-000-reflected.png",
+                                                     "printed.jsonl"]
 
 
 def test_render_dpi_and_a_failing_render(monkeypatch):
@@ -172,3 +173,33 @@ def test_render_dpi_and_a_failing_render(monkeypatch):
     link.send_job(tiny_job(("black",)))                  # printed, not rendered, says why
     link.wait_until_done(timeout_s=5.0, poll_s=0.0)
     assert sim.printed[1].film is None and "optical model" in sim.printed[1].render_error
+
+
+def test_the_ledger_records_each_print_before_the_last_ack(tmp_path):
+    """``out/printed.jsonl`` gets one fsynced line per started print, before the final ACK."""
+    import hashlib
+
+    from drivers.alps.simulator import LEDGER_NAME, read_ledger
+
+    pytest.importorskip("drivers.alps.decoder")
+    out = tmp_path / "prints"
+    t = open_transport(f"sim://alps-md5500?out={out}&render=0")
+    job = tiny_job()
+    sim = t.simulator
+    seen = []
+    real_reply = sim._reply
+
+    def reply(data, delay_s=0.0):       # when the final ACK is queued, the line is on disk
+        seen.append(len(read_ledger(out)))
+        real_reply(data, delay_s)
+
+    sim._reply = reply
+    with AlpsLink(t, timeout_s=5.0) as link:
+        link.send_job(job)
+        assert seen[-1] == 1
+        link.wait_until_done(timeout_s=5.0, poll_s=0.0)
+        link.send_job(job)
+    lines = read_ledger(out)
+    assert [ln["sha256"] for ln in lines] == [hashlib.sha256(job).hexdigest()] * 2
+    assert [ln["outcome"] for ln in lines] == ["printed", "printed"]
+    assert lines[0]["utc"].endswith("Z") and (out / LEDGER_NAME).read_text().count("\n") == 2

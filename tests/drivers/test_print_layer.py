@@ -66,7 +66,7 @@ def test_print_layer_on_the_simulator_writes_its_picture(stack_dir, tmp_path, ca
                  "--device", f"sim://alps-md5500?out={out}&render_dpi=75&polls_per_pass=1"])
     assert code == 0
     assert "printed" in capsys.readouterr().out
-    assert sorted(p.suffix for p in out.iterdir()) == [".png", ".png"]
+    assert sorted(p.suffix for p in out.iterdir()) == [".jsonl", ".png", ".png"]   # + the ledger
 
 
 def test_print_a_png_layer(tmp_path):

@@ -115,7 +115,7 @@ def test_compute_options_run_end_to_end(tmp_path, spot_path, extra):
 
 
 def test_compute_reads_a_gltf_scene_graph(tmp_path):
-    from conftest import shared
+    from testdata import shared
 
     truck = shared("meshes", "khronos", "CesiumMilkTruck.glb")
     out = tmp_path / "truck"

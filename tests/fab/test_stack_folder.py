@@ -98,3 +98,14 @@ def test_written_files_get_ordinary_permissions(tmp_path):
     assert (tmp_path / "st").stat().st_mode & 0o777 == 0o755
     assert (tmp_path / "st" / "stack.json").stat().st_mode & 0o777 == 0o644
     assert (tmp_path / "note.txt").stat().st_mode & 0o777 == 0o644
+
+
+def test_atomic_directory_never_takes_a_folder_created_meanwhile(tmp_path):
+    target = tmp_path / "job"
+    with pytest.raises(FileExistsError):
+        with atomic_directory(target, overwrite=False) as tmp:
+            (tmp / "mine").write_text("mine")
+            target.mkdir()
+            (target / "theirs").write_text("theirs")
+    assert (target / "theirs").read_text() == "theirs" and not (target / "mine").exists()
+    assert [p.name for p in tmp_path.iterdir()] == ["job"]

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import placed
+from testdata import placed
 from fab.evaluate import render_mesh, score_view
 from fab.pipeline import SurfaceOptions, compute_surface_layers
 from fab.projection import ProjectionOptions

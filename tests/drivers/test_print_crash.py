@@ -1,0 +1,155 @@
+"""Issue 4's acceptance test: kill ``multilayer print`` at every journal save, resume, count prints.
+
+A 5-tile job (the tiny Spot stack) prints on ``sim://alps-md5500`` in a subprocess with
+``MULTILAYER_TEST_KILL_AFTER_SAVE=N`` (the runner SIGKILLs itself right after its N-th journal
+save), for N = 1, 2, ... until a run completes without being killed. After each kill the job is
+resumed (a subprocess again) by an "operator who looks at the printer": an interrupted tile
+whose job bytes are in the simulator's ledger (``printed.jsonl``, fsynced before the printer
+acknowledges the last chunk) printed, so ``--printed N``; otherwise ``--reprint N``. In the end
+every tile must have printed exactly once by the ledger, the journal must load cleanly and
+``multilayer jobs --json`` must report the job done. Two trials run at a time (2 cores); the
+expected number of saves is run at once, and the search goes on if none of them completed.
+
+Also: a truncated journal is recovered from its backup (and the operator decides the tile the
+backup left interrupted), and with the backup gone too the job is refused, never restarted.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+from concurrent.futures import ThreadPoolExecutor
+from pathlib import Path
+
+import pytest
+
+from drivers.jobs.journal import Journal
+from drivers.jobs.runner import KILL_ENV
+from fab.cli import main
+from jobs_testing import ledger_counts
+
+ROOT = Path(__file__).resolve().parents[2]
+N_TILES, PASSES = 5, 4
+#: Journal saves of one uninterrupted run: the new journal, then per tile sending, sent, one per
+#: pass on the head and done. Each is a kill point.
+SAVES = 1 + N_TILES * (3 + PASSES)
+
+
+def sim_uri(out: Path) -> str:
+    return f"sim://alps-md5500?out={out}&polls_per_pass=1&render=0"
+
+
+def cli(args, kill_after: int | None = None) -> subprocess.CompletedProcess:
+    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
+    env["OMP_NUM_THREADS"] = env["OPENBLAS_NUM_THREADS"] = "1"   # two trials share two cores
+    if kill_after is not None:
+        env[KILL_ENV] = str(kill_after)
+    return subprocess.run([sys.executable, "-m", "fab", *map(str, args)], cwd=ROOT, env=env,
+                          capture_output=True, text=True, timeout=120)
+
+
+def only_job(jobs: Path) -> Path:
+    (folder,) = [d for d in jobs.iterdir() if d.is_dir() and not d.name.startswith(".")]
+    return folder
+
+
+def trial(n: int, base: Path, stack: Path, profiles, shas: list[str]) -> dict:
+    """Print killed after save ``n``, resume once like an operator; return what happened."""
+    jobs, out = base / f"kill-{n:02d}" / "jobs", base / f"kill-{n:02d}" / "sim"
+    first = cli(["print", stack, "--printer", profiles[0], "--tile", profiles[1], "--device",
+                 sim_uri(out), "--jobs-dir", jobs, "--yes", "--json"], kill_after=n)
+    if first.returncode == 0:
+        return {"n": n, "killed": False, "jobs": jobs, "out": out}
+    assert first.returncode == -signal.SIGKILL, f"kill {n}: {first.returncode}\n{first.stderr}"
+    folder = only_job(jobs)
+    journal = Journal.load(folder / "journal.json")
+    assert not journal.recovered_from_backup and journal.seq == n
+    printed = ledger_counts(out)
+    flags = []
+    for i in journal.interrupted():
+        flags += ["--printed" if printed[shas[i]] else "--reprint", i]
+    resumed = cli(["print", "--resume", folder.name, "--jobs-dir", jobs, "--yes", "--json", *flags])
+    assert resumed.returncode == 0, f"kill {n}, resume {flags}: {resumed.stderr}"
+    summary = json.loads(resumed.stdout)
+    assert summary["state"] == "done" and [t["state"] for t in summary["tiles"]] == ["done"] * N_TILES
+    return {"n": n, "killed": True, "jobs": jobs, "out": out, "flags": flags,
+            "states": [t.state for t in journal.tiles]}
+
+
+def test_killed_at_every_journal_save_each_tile_prints_exactly_once(
+        tmp_path, capsys, tiny_stack, tiny_profiles, tiny_job_sha):
+    assert len(set(tiny_job_sha)) == N_TILES
+    args = (tmp_path, tiny_stack, tiny_profiles, tiny_job_sha)
+    with ThreadPoolExecutor(max_workers=2) as pool:     # N = 1 .. SAVES + 1, two at a time
+        results = list(pool.map(lambda k: trial(k, *args), range(1, SAVES + 2)))
+    while all(r["killed"] for r in results):            # more saves than expected: go on
+        assert len(results) < 3 * SAVES, "the print never completed unkilled"
+        results.append(trial(len(results) + 1, *args))
+    results = results[:min(r["n"] for r in results if not r["killed"])]
+    killed = [r for r in results if r["killed"]]
+    completed = min(r["n"] for r in results if not r["killed"])
+    # every save up to the last was a kill point, and then a run got through
+    assert [r["n"] for r in killed] == list(range(1, completed)) and completed == SAVES + 1
+    decided = [f for r in killed for f in r["flags"][::2]]
+    assert "--printed" in decided and "--reprint" in decided       # both kinds of crash seen
+    for r in results:
+        assert ledger_counts(r["out"]) == {sha: 1 for sha in tiny_job_sha}, r
+        journal = Journal.load(only_job(r["jobs"]) / "journal.json")
+        assert not journal.recovered_from_backup and journal.summary()["state"] == "done"
+        capsys.readouterr()
+        assert main(["jobs", "--jobs-dir", str(r["jobs"]), "--json"]) == 0
+        (job,) = json.loads(capsys.readouterr().out)["jobs"]
+        assert job["state"] == "done" and job["counts"]["done"] == N_TILES
+    print(f"{len(killed)} kill points, all resumed to exactly one print per tile")
+
+
+def finished_job(tmp_path, capsys, stack, profiles):
+    jobs, out = tmp_path / "jobs", tmp_path / "sim"
+    assert main(["print", str(stack), "--printer", str(profiles[0]), "--tile", str(profiles[1]),
+                 "--device", sim_uri(out), "--jobs-dir", str(jobs), "--yes"]) == 0
+    capsys.readouterr()
+    return jobs, out, only_job(jobs)
+
+
+def test_a_truncated_journal_is_recovered_from_its_backup(tmp_path, capsys, tiny_stack,
+                                                          tiny_profiles, tiny_job_sha):
+    jobs, out, folder = finished_job(tmp_path, capsys, tiny_stack, tiny_profiles)
+    live = folder / "journal.json"
+    live.write_bytes(live.read_bytes()[:200])          # truncated: the last save is lost
+    args = ["print", "--resume", folder.name, "--jobs-dir", str(jobs), "--yes", "--json"]
+    assert main(args) == 3                                # the backup has tile 4 still "sent"
+    err = capsys.readouterr().err
+    assert "recovered" in err and "journal.json.bak" in err and "--printed N" in err
+    assert main(args + ["--printed", "4"]) == 0
+    s = json.loads(capsys.readouterr().out)
+    assert s["state"] == "done" and s["printed_this_run"] == []
+    assert ledger_counts(out) == {sha: 1 for sha in tiny_job_sha}
+    assert not Journal.load(live).recovered_from_backup
+
+
+def test_a_journal_without_a_usable_backup_is_refused_not_restarted(tmp_path, capsys, tiny_stack,
+                                                                    tiny_profiles):
+    jobs, out, folder = finished_job(tmp_path, capsys, tiny_stack, tiny_profiles)
+    live, bak = folder / "journal.json", folder / "journal.json.bak"
+    live.write_bytes(live.read_bytes()[:100])
+    bak.write_bytes(b"")
+    before = (live.read_bytes(), bak.read_bytes(), (out / "printed.jsonl").read_bytes())
+    assert main(["print", "--resume", folder.name, "--jobs-dir", str(jobs), "--yes"]) == 2
+    err = capsys.readouterr().err
+    assert "both unusable" in err and "NOT restarted" in err
+    assert (live.read_bytes(), bak.read_bytes(), (out / "printed.jsonl").read_bytes()) == before
+    assert main(["jobs", "--jobs-dir", str(jobs)]) == 0
+    assert "unusable" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("flags, words", [
+    (["--reprint", "1"], "use them with --resume"),
+    (["--dry-run", "--device", "sim://alps-md5500"], "leave out --device"),
+])
+def test_bad_arguments_exit_2(tmp_path, capsys, tiny_stack, tiny_profiles, flags, words):
+    assert main(["print", str(tiny_stack), "--printer", str(tiny_profiles[0]), "--tile",
+                 str(tiny_profiles[1]), "--jobs-dir", str(tmp_path), "--yes", *flags]) == 2
+    assert words in capsys.readouterr().err
