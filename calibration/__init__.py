@@ -1,3 +1,3 @@
-"""Calibration of the medium's airlight model from scans of a printed chart seen through 0..n
-tiles. Not written yet; the model it fits is :mod:`fab.absorption`, and its results go into the
-tile profiles (:mod:`profiles`)."""
+"""Calibration of the medium's airlight model: a chart with geometric fiducials, reading scans of
+it under 0..n tiles, the bounded least-squares fit, and storing the result with the tile profile
+(docs/calibration.md)."""

@@ -9,7 +9,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fab.cli import compute, preview, print_layer, print_stack
+    from fab.cli import calibrate, compute, preview, print_layer, print_stack
 
     parser = argparse.ArgumentParser(
         prog="multilayer",
@@ -17,6 +17,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "glass or acrylic tiles) and preview them.")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     compute.add_parser(sub)
+    calibrate.add_parser(sub)
     preview.add_parser(sub)
     print_layer.add_parser(sub)
     print_stack.add_parser(sub)
