@@ -18,8 +18,9 @@ from typing import Sequence
 
 import numpy as np
 
-__all__ = ["REFERENCE", "read_colorchecker", "reference_names", "reference_srgb",
-           "homography", "robust_mean"]
+from calibration.detect import apply_homography, fit_homography
+
+__all__ = ["REFERENCE", "read_colorchecker", "reference_names", "reference_srgb", "robust_mean"]
 
 REFERENCE = "ColorChecker24 - After November 2014"
 ROWS, COLS = 4, 6
@@ -45,31 +46,6 @@ def reference_srgb() -> np.ndarray:
     rgb = colour.XYZ_to_sRGB(XYZ, illuminant=cc.illuminant, chromatic_adaptation_transform="CAT02",
                              apply_cctf_encoding=True)
     return np.clip(rgb, 0.0, 1.0)
-
-
-def homography(src: np.ndarray, dst: np.ndarray) -> np.ndarray:
-    """3 x 3 H with ``dst ~ H src`` from >= 4 point pairs (normalised DLT)."""
-    src, dst = np.asarray(src, float), np.asarray(dst, float)
-
-    def norm(p):
-        c, s = p.mean(0), np.sqrt(2) / max(np.linalg.norm(p - p.mean(0), axis=1).mean(), 1e-12)
-        T = np.array([[s, 0, -s * c[0]], [0, s, -s * c[1]], [0, 0, 1]])
-        return T, (np.c_[p, np.ones(len(p))] @ T.T)
-
-    Ts, ps = norm(src)
-    Td, pd = norm(dst)
-    rows = []
-    for (x, y, _), (u, v, _) in zip(ps, pd):
-        rows.append([-x, -y, -1, 0, 0, 0, u * x, u * y, u])
-        rows.append([0, 0, 0, -x, -y, -1, v * x, v * y, v])
-    _, _, vt = np.linalg.svd(np.asarray(rows))
-    H = np.linalg.inv(Td) @ vt[-1].reshape(3, 3) @ Ts
-    return H / H[2, 2]
-
-
-def _apply(H: np.ndarray, pts: np.ndarray) -> np.ndarray:
-    p = np.c_[pts, np.ones(len(pts))] @ H.T
-    return p[:, :2] / p[:, 2:3]
 
 
 def _bilinear(img: np.ndarray, xy: np.ndarray) -> np.ndarray:
@@ -135,13 +111,13 @@ def read_colorchecker(image: np.ndarray, corners_px: Sequence[Sequence[float]], 
     h, w = img.shape[:2]
     if (corners < -1).any() or (corners[:, 0] > w + 1).any() or (corners[:, 1] > h + 1).any():
         raise ValueError(f"corners {corners.tolist()} lie outside the {w} x {h} image")
-    H = homography(np.array([[0, 0], [GRID_W, 0], [GRID_W, GRID_H], [0, GRID_H]]), corners)
+    H = fit_homography(np.array([[0, 0], [GRID_W, 0], [GRID_W, GRID_H], [0, GRID_H]]), corners)
     t = (np.arange(samples) + 0.5) / samples
     uu, vv = np.meshgrid(t, t)
     box = np.c_[uu.ravel(), vv.ravel()] * PATCH * (1 - 2 * shrink) + PATCH * shrink
     out = np.zeros((ROWS * COLS, 3))
     for r in range(ROWS):
         for c in range(COLS):
-            pts = _apply(H, box + [c, r])
+            pts = apply_homography(H, box + [c, r])
             out[r * COLS + c] = robust_mean(_bilinear(img, pts))
     return out, reference_names()
