@@ -56,16 +56,28 @@ class OcclusionPlan:
         self.shape = (int(shape[0]), int(shape[1]))
         self.distance_px = float(distance_px)
         self.theta_max_rad = float(theta_max_rad)
-        g = cone_kernel(distance_px, theta_max_rad)
-        check_cone_kernel(g, theta_max_rad)
-        radius = cone_kernel_radius(distance_px, theta_max_rad)
+        self._ao_radius = int(math.ceil(ao_radius_factor * distance_px))
+        self._cone_fft = None  # each kernel's transform is made on first use, then kept
+        self._ao_fft = None
+
+    def _cone(self) -> None:
+        """Tabulate and self-check the cone kernel and keep its transform."""
+        if self._cone_fft is not None:
+            return
+        g = cone_kernel(self.distance_px, self.theta_max_rad)
+        check_cone_kernel(g, self.theta_max_rad)
+        radius = cone_kernel_radius(self.distance_px, self.theta_max_rad)
         self._cone_fft_shape = tuple(sfft.next_fast_len(n + radius, real=True) for n in self.shape)
         wrapped = _wrapped(g, self._cone_fft_shape)
         # correlation = convolution with the flipped kernel: multiply by the conjugate transform
         self._cone_fft = np.conj(sfft.rfft2(wrapped, axes=(0, 1), workers=_WORKERS)).astype(np.complex64)
-        self.cone_total = float(g[..., 2].sum())
-        self._ao_radius = int(math.ceil(ao_radius_factor * distance_px))
-        self._ao_fft = None
+        self._cone_total = float(g[..., 2].sum())
+
+    @property
+    def cone_total(self) -> float:
+        """Sum of the tabulated kernel's z components (about pi sin^2 theta_max)."""
+        self._cone()
+        return self._cone_total
 
     def _correlate(self, image: np.ndarray, kernel_fft: np.ndarray, fft_shape) -> np.ndarray:
         spec = sfft.rfft2(image.astype(np.float32), s=fft_shape, workers=_WORKERS)
@@ -101,6 +113,7 @@ class OcclusionPlan:
             out = np.zeros(self.shape + (3,), np.float32)
             out[..., 2] = 1.0
             return out
+        self._cone()
         blocked = self._correlate(opacity, self._cone_fft, self._cone_fft_shape)
         vx = -blocked[..., 0]
         vy = -blocked[..., 1]
@@ -179,4 +192,6 @@ def ambient_occlusion(opacity: np.ndarray, distance_px: float) -> np.ndarray:
     (H, W) float32 in [0, 1]
     """
     opacity = np.asarray(opacity, dtype=np.float32)
+    # AO does not depend on the viewing cone; the angle only keys the cached plan, whose cone
+    # kernel is never built for this call
     return _plan(tuple(opacity.shape), float(distance_px), math.radians(45.0)).ambient_occlusion(opacity)
