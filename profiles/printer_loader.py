@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Any
 
 from ._toml import (BOOL, HEADER, ID_RE, POS, SCHEMA_VERSION, STR, Check, ProfileError, Spec,
-                    hint, index, is_num, load_merged, locate, search_path)
+                    find_parent, hint, index, is_num, load_merged, locate, read, search_path)
 
 __all__ = ["PrinterProfile", "load_printer", "list_printers", "printer_search_path"]
 
@@ -153,8 +153,30 @@ def _check_names(data: dict[str, Any], origin: dict[str, Path], path: Path) -> N
                                    "0, or give the code once verified.")
 
 
-def _load_path(path: Path) -> PrinterProfile:
+def _driver_of(path: Path, seen: tuple[Path, ...] = ()) -> str | None:
+    """The ``driver`` key of a printer file or of the first file it inherits that has one."""
+    data, _ = read(path)
+    driver = data.get("driver")
+    if isinstance(driver, str) or "inherits" not in data or path in seen:
+        return driver if isinstance(driver, str) else None
+    parent = data["inherits"]
+    if not isinstance(parent, str) or not parent:
+        return None                        # load_merged reports the bad 'inherits'
+    return _driver_of(find_parent(parent, path, printer_search_path()), (*seen, path))
+
+
+#: ``driver`` key -> the schema's loader; any other value is an ALPS (RGL) profile.
+DRIVER_SCHEMAS = {"flatbed": "profiles.flatbed_loader:load_flatbed"}
+
+
+def _load_path(path: Path):
     path = path.resolve()
+    driver = _driver_of(path)
+    if driver in DRIVER_SCHEMAS:
+        import importlib
+
+        module, _, func = DRIVER_SCHEMAS[driver].partition(":")
+        return getattr(importlib.import_module(module), func)(path)
     data, origin, sources = load_merged(path, _SPEC, printer_search_path(), _OPTIONAL)
     _check_names(data, origin, path)
     d, ra, m, r, t = (data[k] for k in ("device", "raster", "media", "ribbons", "timing"))
@@ -178,8 +200,11 @@ def printer_search_path() -> list[Path]:
     return search_path("printers")
 
 
-def load_printer(name_or_path: str | os.PathLike[str]) -> PrinterProfile:
+def load_printer(name_or_path: str | os.PathLike[str]):
     """Load a printer profile by id (looked up on :func:`printer_search_path`) or by file path.
+
+    Returns a :class:`PrinterProfile` (ALPS thermal transfer, ``driver = "alps-rgl"``) or a
+    :class:`profiles.flatbed_loader.FlatbedProfile` (``driver = "flatbed"``).
 
     Raises
     ------
@@ -189,6 +214,6 @@ def load_printer(name_or_path: str | os.PathLike[str]) -> PrinterProfile:
     return _load_path(locate(name_or_path, "printer", printer_search_path()))
 
 
-def list_printers() -> list[PrinterProfile]:
+def list_printers() -> list:
     """Load every concrete printer profile on the search path, sorted by id (user files win)."""
     return [_load_path(p) for p in index(printer_search_path()).values()]

@@ -45,9 +45,7 @@ drain at open.
 from __future__ import annotations
 
 import hashlib
-import json
 import os
-import tempfile
 import time
 from collections import deque
 from collections.abc import Iterable, Mapping
@@ -57,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.transports.file import file_mode
+from drivers.ledger import append_jsonl, read_jsonl, write_png_atomic
 
 from .opcodes import CASSETTE_BARCODE, LINK, MAX_CHUNK, StatusState, command_bytes
 from .status import encode_status
@@ -79,18 +77,7 @@ LEDGER_NAME = "printed.jsonl"
 
 def read_ledger(out: str | os.PathLike) -> list[dict]:
     """The lines of ``out/printed.jsonl`` (empty if there is none); a torn last line is ignored."""
-    path = Path(out) / LEDGER_NAME
-    try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        return []
-    lines = []
-    for line in text.splitlines():
-        try:
-            lines.append(json.loads(line))
-        except json.JSONDecodeError:
-            continue
-    return lines
+    return read_jsonl(Path(out) / LEDGER_NAME)
 
 
 @dataclass
@@ -125,19 +112,7 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
 
 
 def _write_png_atomic(path: Path, image: np.ndarray) -> None:
-    from PIL import Image
-
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".part", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            Image.fromarray(_to_uint8(image)).save(fh, format="PNG")
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.chmod(tmp, file_mode())
-        os.replace(tmp, path)
-    except BaseException:
-        Path(tmp).unlink(missing_ok=True)
-        raise
+    write_png_atomic(path, _to_uint8(image))
 
 
 class SimulatedAlps:
@@ -310,15 +285,11 @@ class SimulatedAlps:
         """Append the record's line to ``out/printed.jsonl``, flushed and fsynced."""
         if self.out is None:
             return
-        self.out.mkdir(parents=True, exist_ok=True)
-        line = json.dumps({"sha256": hashlib.sha256(record.data).hexdigest(),
-                           "utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
-                           "index": record.index, "bytes": len(record.data),
-                           "inks": record.inks, "outcome": record.outcome}, sort_keys=True)
-        with open(self.out / LEDGER_NAME, "a", encoding="utf-8") as fh:
-            fh.write(line + "\n")
-            fh.flush()
-            os.fsync(fh.fileno())
+        append_jsonl(self.out / LEDGER_NAME, {
+            "sha256": hashlib.sha256(record.data).hexdigest(),
+            "utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
+            "index": record.index, "bytes": len(record.data), "inks": record.inks,
+            "outcome": record.outcome})
 
     # ------------------------------------------------------------------ host side
     def _reply(self, data: bytes, delay_s: float = 0.0) -> None:

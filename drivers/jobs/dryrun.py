@@ -21,8 +21,8 @@ from fab.evaluate import composite_stack
 from fab.exchange.atomic import atomic_write_bytes
 from fab.preview import PAD, checkerboard, contact_sheet, over_background
 
-__all__ = ["printed_layer_rgba", "write_dry_run_pictures", "default_dry_run_views",
-           "THUMB_MAX", "TILE_THUMB_MAX"]
+__all__ = ["printed_layer_rgba", "resample_printed", "write_dry_run_pictures",
+           "default_dry_run_views", "THUMB_MAX", "TILE_THUMB_MAX"]
 
 #: Larger side of an assembled view's thumbnail on the sheet, and of a tile's, pixels.
 THUMB_MAX = 256
@@ -79,8 +79,31 @@ def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
     mask = np.zeros((rows, cols), bool)
     for p in passes:
         mask |= np.asarray(p.plane[r0:r0 + rows, c0:c0 + cols], bool)
-    lin = srgb_to_linear(render_reflected(decoded, box=(r0, c0, rows, cols)))
-    premul = np.concatenate([lin * mask[..., None], mask[..., None]], axis=2)
+    return resample_printed(render_reflected(decoded, box=(r0, c0, rows, cols)), mask, shape)
+
+
+def resample_printed(rgb: np.ndarray, coverage: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    """A printed tile, at the printer's dots, as a layer on the stack's pixel grid.
+
+    Parameters
+    ----------
+    rgb : (rows, cols, 3) float
+        sRGB of the printed dots in [0, 1] (what the tile looks like where it is printed).
+    coverage : (rows, cols) bool or float
+        Opaque (white or ink) fraction of each dot.
+    shape : (H, W)
+        The stack's layer size; ``rows / H`` need not be an integer.
+
+    Returns
+    -------
+    (H, W, 4) float32
+        A: area-averaged coverage; RGB: sRGB of the coverage-weighted mean linear colour
+        (un-premultiplied), 0 where A is 0.
+    """
+    h, w = (int(v) for v in shape)
+    cover = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
+    lin = srgb_to_linear(np.asarray(rgb, dtype=np.float32))
+    premul = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
     premul = _area_resample(_area_resample(premul, h, 0), w, 1)
     alpha = np.clip(premul[..., 3], 0.0, 1.0)
     alpha[alpha < 1e-9] = 0.0

@@ -19,6 +19,8 @@ rule                   exception                            action        why
 ``jam``                PrinterFault (jam/misfeed)           HOLD          clear the jam
 ``job-rejected``       PrinterFault (rejected)              STOP          the job bytes are bad
 ``printer-fault``      any other PrinterFault               HOLD          look at the printer
+``rip-rejected``       PrinterFault (rip-rejected)          HOLD          read the RIP's report
+``rip-no-answer``      TransportTimeout from a hot folder   HOLD          is the RIP running?
 ``no-answer``          TransportTimeout                     HOLD          power-cycle (misfeed)
 ``disconnected``       Disconnected                         HOLD          plug the cable back
 ``permission``         PermissionDenied                     STOP          fix access (udev rule)
@@ -145,6 +147,11 @@ def _is(*classes: type) -> Callable[[BaseException], bool]:
     return lambda e: isinstance(e, classes)
 
 
+def _is_hotfolder_timeout(exc: BaseException) -> bool:
+    return isinstance(exc, TransportTimeout) and exc.device.startswith(("hotfolder://",
+                                                                         "sim://rip"))
+
+
 _RESUME = "then resume the job"
 #: (rule, matches, action, advice or None to use the exception's own ``.advice``), first match wins.
 RULES: tuple[tuple[str, Callable[[BaseException], bool], str, str | None], ...] = (
@@ -152,11 +159,13 @@ RULES: tuple[tuple[str, Callable[[BaseException], bool], str, str | None], ...] 
     ("short-write", _is(ShortWrite), RETRY_NOW, None),
     ("busy", _is(DeviceBusy), RETRY_LATER, None),
     ("job-rejected", _fault("job-rejected"), STOP, None),
+    ("rip-rejected", _fault("rip-rejected"), HOLD, None),
     ("ribbon-out", _fault("ribbon-out"), HOLD, None),
     ("media-missing", _fault("media-missing"), HOLD, None),
     ("cover-open", _fault("cover-open"), HOLD, None),
     ("jam", _fault("jam"), HOLD, None),
     ("printer-fault", _is(PrinterFault), HOLD, None),
+    ("rip-no-answer", _is_hotfolder_timeout, HOLD, None),
     ("no-answer", _is(TransportTimeout), HOLD,
      "the printer stopped answering (after a misfeed the MD-5500 stays silent until it is "
      "power-cycled): check for a misfed or jammed film, switch the printer off and on; the "

@@ -1,7 +1,8 @@
 """The printer as the print runner sees it: prepare tile k, send it, tell the operator what to do.
 
 :class:`TileDriver` is the small, driver-agnostic interface of :mod:`drivers.jobs.runner`
-(issue 6 adds hot-folder and ESC/P2 drivers behind it). :class:`AlpsTileDriver` implements it for
+(the flatbed hot-folder and ESC/P2 drivers of :mod:`drivers.flatbed.tile_driver` are behind it
+too). :class:`AlpsTileDriver` implements it for
 the ALPS thermal transfer printers: each tile is one layer of the stack planned as one film sheet
 (:func:`drivers.alps.plan.plan_layer`) and sent with :func:`drivers.alps.send.send_job`. For a
 ``sim://`` URI one :class:`~drivers.alps.simulator.SimulatedAlps` is kept across tiles, so a dry
@@ -123,6 +124,11 @@ class TileDriver(Protocol):
 
     def estimate_seconds(self, index: int) -> float: ...
 
+    def printed_layer(self, prepared: PreparedTile, shape: tuple[int, int]) -> Any:
+        """What the printer made of this tile, as an (H, W, 4) float32 layer on the stack's
+        grid (for the dry-run pictures; :func:`drivers.jobs.dryrun.resample_printed`)."""
+        ...
+
 
 _MEDIA_TEXT = {"ohp": "OHP film", "ohp-fine": "OHP film", "special-ohp": "OHP film"}
 
@@ -239,6 +245,12 @@ class AlpsTileDriver:
 
         return decode_job(prepared.data)
 
+    def printed_layer(self, prepared: PreparedTile, shape: tuple[int, int]):
+        """The decoded sheet's tile box on the stack's grid (:func:`printed_layer_rgba`)."""
+        from drivers.jobs.dryrun import printed_layer_rgba
+
+        return printed_layer_rgba(self.decoded(prepared), prepared.tile_box_dots, shape)
+
     # ------------------------------------------------------------------ the operator
     def _film(self) -> str:
         media = _MEDIA_TEXT.get(self.printer.media, f"{self.printer.media} media")
@@ -277,8 +289,15 @@ class AlpsTileDriver:
                 f"column 0); registration crosses at the four corners", order]
 
 
-#: Printer profile ``driver`` key -> TileDriver class (issue 6 adds hot-folder and ESC/P2).
-TILE_DRIVERS: dict[str, type] = {"alps-rgl": AlpsTileDriver}
+def _flatbed(printer: Any, tile: Any, stack: Any, device_uri: str, **options) -> TileDriver:
+    from drivers.flatbed.tile_driver import make_flatbed_driver
+
+    return make_flatbed_driver(printer, tile, stack, device_uri, **options)
+
+
+#: Printer profile ``driver`` key -> TileDriver factory (class or function).
+TILE_DRIVERS: dict[str, Callable[..., TileDriver]] = {"alps-rgl": AlpsTileDriver,
+                                                      "flatbed": _flatbed}
 
 
 def make_tile_driver(printer: Any, tile: Any, stack: Any, device_uri: str, **options) -> TileDriver:

@@ -31,8 +31,8 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["error_diffuse", "blue_noise_threshold", "blue_noise_mask", "halftone", "HALFTONES",
-           "DEFAULT"]
+__all__ = ["error_diffuse", "blue_noise_threshold", "blue_noise_levels", "blue_noise_mask",
+           "halftone", "HALFTONES", "DEFAULT"]
 
 DEFAULT = "blue-noise"
 
@@ -150,6 +150,19 @@ def blue_noise_mask(size: int = 128, sigma: float = 1.5, seed: int = 0) -> np.nd
     return mask
 
 
+def _tiled_mask(shape: tuple[int, int], seed: int) -> np.ndarray:
+    """The blue-noise mask tiled over ``shape``, with the toroidal shift and symmetry of ``seed``."""
+    rng = np.random.default_rng(seed)
+    m = blue_noise_mask()
+    sym = int(rng.integers(8))
+    m = np.rot90(m.T if sym & 4 else m, sym & 3)
+    n = m.shape[0]
+    dy, dx = (int(v) for v in rng.integers(n, size=2))
+    rows = (np.arange(shape[0]) + dy) % n
+    cols = (np.arange(shape[1]) + dx) % n
+    return m[rows[:, None], cols[None, :]]
+
+
 def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
     """Threshold coverage against the tiled blue-noise mask.
 
@@ -167,15 +180,27 @@ def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
         ``coverage > threshold``: none at 0, all at 1.
     """
     cov = np.asarray(coverage, dtype=np.float32)
-    rng = np.random.default_rng(seed)
-    m = blue_noise_mask()
-    sym = int(rng.integers(8))
-    m = np.rot90(m.T if sym & 4 else m, sym & 3)
-    n = m.shape[0]
-    dy, dx = (int(v) for v in rng.integers(n, size=2))
-    rows = (np.arange(cov.shape[0]) + dy) % n
-    cols = (np.arange(cov.shape[1]) + dx) % n
-    return cov > m[rows[:, None], cols[None, :]]
+    return cov > _tiled_mask(cov.shape, seed)
+
+
+def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.ndarray:
+    """Multi-level blue-noise halftone: coverage in [0, 1] -> dot sizes 0 .. ``levels``.
+
+    Each dot takes ``floor(coverage * levels + 1 - t)`` for the mask threshold ``t`` in
+    (0, 1), clipped to [0, levels]: between two dot sizes the larger one is chosen with the
+    probability of the fraction, so the mean dot size is ``coverage * levels`` (for
+    variable-dot printers, ``levels = 3``: small, medium, large; 1 is an on/off halftone like
+    :func:`blue_noise_threshold`).
+
+    Returns
+    -------
+    (H, W) uint8
+    """
+    if levels < 1:
+        raise ValueError(f"levels must be >= 1, got {levels}")
+    cov = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
+    t = _tiled_mask(cov.shape, seed)
+    return np.clip(np.floor(cov * levels + 1.0 - t), 0, levels).astype(np.uint8)
 
 
 #: Name -> function(coverage, seed) -> bool plane.

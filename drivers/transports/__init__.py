@@ -5,14 +5,23 @@
 ``serial:`` + any pyserial URL              ``serial:/dev/ttyUSB0``, ``serial:socket://h:p``,
                                             ``serial:loop://``, ``serial:alpssim://`` (simulator)
 ``file://PATH``                             the job written atomically to PATH on close
-``sim://MODEL[?fault=..&after=N&...]``      the simulated printer (:mod:`drivers.alps.simulator`)
+``sim://alps-MODEL[?fault=..&after=N..]``   the simulated ALPS printer
+                                            (:mod:`drivers.alps.simulator`)
+``sim://escp2[-NAME][?white_code=..]``      the simulated ESC/P2 flatbed
+                                            (:mod:`drivers.escp2.simulator`)
 ==========================================  ===================================================
 
-``sim://`` query keys: ``fault`` (comma-separated names from
+``sim://alps-*`` query keys: ``fault`` (comma-separated names from
 :data:`drivers.alps.simulator.FAULTS`), ``after`` (data chunks handled normally before the
 fault), ``delay_s`` (slow_ack), ``ink`` (ribbon_out), ``cassettes`` (comma-separated inks),
 ``out`` (folder for PNGs), ``polls_per_pass``, ``decode`` / ``render`` (0/1), ``render_dpi``.
 Example: ``sim://alps-md5500?fault=nak,slow_ack&after=2&delay_s=0.05&out=/tmp/prints``.
+
+``sim://escp2`` query keys: ``white_code`` (the colour byte read as white, ``0x40`` or ``64``;
+unverified), ``fault`` (``cable_pulled``, ``stall``, ``reject``: see
+:data:`drivers.escp2.simulator.FAULTS`), ``after`` (host writes, or jobs for ``reject``, handled
+normally first), ``out`` (PNGs and ``printed.jsonl``), ``render`` (0/1).
+Example: ``sim://escp2?white_code=0x40&out=/tmp/prints``.
 
 Pyusb and pyserial are optional (the ``hardware`` extra): a missing one raises
 :class:`~drivers.transports.errors.MissingDependency` with the pip command, only when used.

@@ -1,4 +1,9 @@
-"""``sim://MODEL[?fault=...]``: a transport whose far end is :class:`SimulatedAlps`.
+"""``sim://MODEL[?fault=...]``: a transport whose far end is a simulated printer.
+
+The model picks the simulator: ``alps-*`` (and anything not ESC/P2) is
+:class:`~drivers.alps.simulator.SimulatedAlps`; ``escp2`` and ``escp2-*`` are
+:class:`~drivers.escp2.simulator.SimulatedEscp2` (which never answers: reads wait out their
+deadline).
 
 Writes go to the simulator as one transfer each; reads return its replies in real time and
 respect deadlines (a reply that never comes makes ``read`` raise
@@ -21,8 +26,9 @@ class SimTransport(Transport):
 
     Parameters
     ----------
-    simulator : SimulatedAlps or None
-        The printer; a default ``alps-md5500`` when None.
+    simulator : SimulatedAlps, SimulatedEscp2 or None
+        The printer (anything with ``host_write``, ``host_read``, ``host_drain``,
+        ``connected``); a default ``alps-md5500`` when None.
     name : str
         For messages (the URI).
     """
@@ -40,9 +46,16 @@ class SimTransport(Transport):
     def from_query(cls, model: str, query: Mapping[str, str], *, name: str,
                    timeout_s: float = 10.0, simulator=None) -> "SimTransport":
         if simulator is None:
-            from drivers.alps.simulator import SimulatedAlps
+            from drivers.escp2.simulator import is_escp2_model
 
-            simulator = SimulatedAlps.from_query(model, query)
+            if is_escp2_model(model):
+                from drivers.escp2.simulator import SimulatedEscp2
+
+                simulator = SimulatedEscp2.from_query(model, query)
+            else:
+                from drivers.alps.simulator import SimulatedAlps
+
+                simulator = SimulatedAlps.from_query(model, query)
         return cls(simulator, name=name, timeout_s=timeout_s)
 
     def _gone(self, what: str) -> Disconnected:

@@ -9,7 +9,7 @@ __all__ = ["main", "build_parser"]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fab.cli import calibrate, compute, preview, print_layer, print_stack
+    from fab.cli import calibrate, compute, preview, print_layer, print_stack, rip_sim
 
     parser = argparse.ArgumentParser(
         prog="multilayer",
@@ -22,6 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
     print_layer.add_parser(sub)
     print_stack.add_parser(sub)
     print_stack.add_jobs_parser(sub)
+    rip_sim.add_parser(sub)
     return parser
 
 

@@ -80,6 +80,11 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         printer = load_printer(args.printer)
+        if printer.driver != "alps-rgl":
+            raise ValueError(f"printer {printer.id} is a {printer.driver} printer: print-layer "
+                             f"drives the ALPS thermal printers; print flatbed tiles with "
+                             f"'multilayer print STACK --printer {printer.id}' (add --dry-run "
+                             f"to try it on the simulated RIP)")
         rgba, pitch, tile, label = _load_layer(args, load_tile)
         plan = plan_layer(rgba, pitch, printer, tile, args.layer)
         data = plan.encode()

@@ -57,6 +57,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                        help=f"on resume, for an interrupted (or held/failed) tile: {what}")
     p.add_argument("--timeout", type=float, default=10.0,
                    help="deadline per transfer, seconds (default 10)")
+    p.add_argument("--allow-unverified-white", dest="allow_unverified", action="store_true",
+                   help="ESC/P2 flatbeds: send to a real printer although the profile's white "
+                        "channel byte is unverified")
     p.set_defaults(func=run)
     return p
 
@@ -71,7 +74,17 @@ def add_jobs_parser(subparsers) -> argparse.ArgumentParser:
 
 
 def dry_run_uri(printer, folder: Path | None = None) -> str:
-    """The simulated device of a dry run (``out`` in the job folder when ``folder`` is given)."""
+    """The simulated device of a dry run (``out`` in the job folder when ``folder`` is given).
+
+    ALPS printers: ``sim://<model>``; flatbeds: the simulated RIP (``sim://rip``) when they have
+    a hot folder, else the simulated ESC/P2 printer (``sim://escp2``).
+    """
+    if getattr(printer, "driver", "") == "flatbed":
+        model, sub = ("rip", "rip") if "hotfolder" in printer.connections else ("escp2", "prints")
+        uri = f"sim://{model}"
+        if folder is not None:
+            uri += "?out=" + quote(str(Path(folder) / "dry-run" / sub), safe="/")
+        return uri
     from drivers.alps.simulator import MODELS
 
     model = printer.id if printer.id in MODELS else (
@@ -180,17 +193,22 @@ def _load_new(args):
     return printer, tile, stack
 
 
-def _driver(printer, tile, stack, device: str, timeout_s: float):
+def _driver(printer, tile, stack, device: str, args):
     from drivers.jobs.tile_driver import make_tile_driver
 
+    options = {"timeout_s": args.timeout}
+    if getattr(printer, "driver", "") == "flatbed":
+        options["allow_unverified"] = bool(getattr(args, "allow_unverified", False))
     try:
-        return make_tile_driver(printer, tile, stack, device, timeout_s=timeout_s)
+        driver = make_tile_driver(printer, tile, stack, device, **options)
+        args.open_drivers = getattr(args, "open_drivers", []) + [driver]
+        return driver
     except (ValueError, OSError) as exc:
         raise _Fail(2, str(exc)) from None
 
 
 def _dry_run_pictures(folder, driver, runner, journal, stack) -> list[str]:
-    from drivers.jobs.dryrun import printed_layer_rgba, write_dry_run_pictures
+    from drivers.jobs.dryrun import write_dry_run_pictures
     import numpy as np
 
     layers, labels = [], []
@@ -198,8 +216,7 @@ def _dry_run_pictures(folder, driver, runner, journal, stack) -> list[str]:
     for t in journal.tiles:
         if t.state == "done":
             prepared = runner.prepared.get(t.index) or driver.prepare(t.index)
-            layers.append(printed_layer_rgba(driver.decoded(prepared), prepared.tile_box_dots,
-                                             shape))
+            layers.append(driver.printed_layer(prepared, shape))
             labels.append(f"tile {t.index:02d}")
         else:
             layers.append(np.zeros(shape + (4,), np.float32))
@@ -252,6 +269,16 @@ def run(args: argparse.Namespace) -> int:
         return _fail(args, exc.code, exc.message)
     except (ProfileError, StackFormatError, JournalError, ValueError) as exc:
         return _fail(args, 2, str(exc))
+    finally:
+        for driver in getattr(args, "open_drivers", []):
+            _close(driver)
+
+
+def _close(driver) -> None:
+    """Release what a driver holds (a simulated RIP's thread); harmless twice."""
+    close = getattr(driver, "close", None)
+    if close is not None:
+        close()
 
 
 def _fail(args, code: int, message: str) -> int:
@@ -280,10 +307,11 @@ def _run(args, JobFolder, jobs_root) -> int:
     else:
         printer, tile, stack = _load_new(args)
         device = dry_run_uri(printer) if args.dry_run else (args.device or printer.default_uri)
-        driver = _driver(printer, tile, stack, device, args.timeout)
+        driver = _driver(printer, tile, stack, device, args)
         n = driver.n_tiles
         operator.say(f"print {args.stack} on {printer.id} ({tile.id}):\n"
                      + _plan_text(driver, printer, tile, list(range(n)), n, args.dry_run))
+        _close(driver)                        # the job's own driver is made below
         if not operator.confirm(f"Print these {n} tiles?"):
             code = EXIT_DECISION if not operator.interactive else 130
             raise _Fail(code, "not started: nothing was printed"
@@ -303,7 +331,7 @@ def _run(args, JobFolder, jobs_root) -> int:
                 raise _Fail(2, "a dry-run job prints on the simulator: leave out --device")
         device = (dry_run_uri(printer, folder.path) if dry else
                   args.device or folder.manifest["device"])
-        driver = _driver(printer, tile, stack, device, args.timeout)
+        driver = _driver(printer, tile, stack, device, args)
         started = any(p.exists() for p in (jp, jp.with_name(jp.name + ".bak"),
                                            jp.with_name(jp.name + ".new")))
         if args.resume and started:

@@ -64,7 +64,8 @@ def test_shipped_file_loads():
     assert p.colour_inks == ("cyan", "magenta", "yellow")
     assert (p.white_passes, p.choke_dots, p.passes_per_tile()) == (1, 2, 4)
     assert p.max_media_thickness_mm == 0.2
-    assert [q.id for q in list_printers()] == ["alps-md5500"]
+    assert [q.id for q in list_printers()] == ["alps-md5500", "dcs-directjet-1309",
+                                                "durst-rho-uv"]
     assert printer_search_path()[-1] == SHIPPED
 
 
@@ -99,7 +100,7 @@ def test_user_dir_overrides_shipped_id(_empty_user_dir):
     p = load_printer("alps-md5500")
     assert Path(p.path) == path.resolve() and p.white_passes == 4
     assert p.estimate_seconds("acrylic-100mm") == 7 * 6.0
-    assert [q.white_passes for q in list_printers()] == [4]
+    assert [q.white_passes for q in list_printers() if q.id == "alps-md5500"] == [4]
 
 
 def test_user_override_can_inherit_the_shipped_file(_empty_user_dir):

@@ -1,0 +1,204 @@
+"""One stack layer as a flatbed print: continuous-tone colour and white at the printer's resolution.
+
+A flatbed prints straight onto the tile, so the raster is the tile itself: ``round(size_mm / 25.4
+* dpi)`` dots per side, dot (0, 0) at the tile corner that is the layer's pixel (0, 0) corner.
+Per dot (pure arrays in, arrays out):
+
+* ``coverage``: the layer's alpha, nearest-neighbour (each layer pixel becomes a block of dots,
+  so the white reproduces the coverage exactly);
+* ``white``: by ``white.mode``: ``under`` = coverage x density, eroded by the choke (a grey
+  erosion by a disc of ``choke_mm``, the tile edge counting as uncovered) so the white never
+  peeks out from under the colour; ``only`` = the same white and no colour; ``flood`` = density
+  over the whole tile; ``none`` = no white;
+* colour: the layer's sRGB, bilinear where the layer has ink (uncovered pixels do not pull the
+  edges), with the ink amount scaled by the coverage: in RGB ``1 - coverage (1 - rgb)`` (1 = no
+  ink), in CMYK the separation (:func:`drivers.raster.separation.separate`) times coverage;
+* ``mirror``: columns reversed, for printing on the back face (read through the tile).
+
+:func:`print_file` makes the hot-folder TIFF (:mod:`drivers.flatbed.tiff`); :func:`escp2_planes`
+halftones the same layer to variable-size dots for the ESC/P2 driver.
+
+Public objects: :class:`FlatbedLayer`, :func:`plan_flatbed_layer`, :func:`tile_dots`,
+:func:`print_file`, :func:`escp2_planes`.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from scipy import ndimage
+
+from drivers.raster import sheet
+from drivers.raster.halftone import blue_noise_levels
+from drivers.raster.separation import separate
+
+from .psd_resources import SpotChannel
+from .tiff import MM_PER_INCH, encode_print_tiff
+
+__all__ = ["FlatbedLayer", "plan_flatbed_layer", "tile_dots", "print_file", "escp2_planes",
+           "ESCP2_SEED"]
+
+#: Halftone seed per ink (layer k adds 1000 k), so the planes do not correlate.
+ESCP2_SEED = {"cyan": 2, "magenta": 1, "yellow": 4, "black": 0, "white": 7}
+
+
+def tile_dots(tile: Any, dpi: int) -> tuple[int, int]:
+    """(rows, cols) of the tile at ``dpi``."""
+    return (int(round(tile.height_mm / MM_PER_INCH * dpi)),
+            int(round(tile.width_mm / MM_PER_INCH * dpi)))
+
+
+@dataclass
+class FlatbedLayer:
+    """One layer planned for a flatbed.
+
+    Attributes
+    ----------
+    index : int
+        Layer (= tile) index, 0 = front.
+    dpi : int
+    rgb : (rows, cols, 3) float32
+        sRGB in [0, 1], 1 = no ink, ink amount already scaled by coverage; all 1 in ``only``.
+    white : (rows, cols) float32
+        White ink amount in [0, 1].
+    coverage : (rows, cols) float32
+        The layer's alpha at the printer's resolution (before choke and density).
+    ink_mask : (rows, cols) bool
+        Dots where the layer has colour ink (coverage > 0 and the mode prints colour).
+    mirror : bool
+        Columns reversed (back-face printing).
+    """
+
+    index: int
+    dpi: int
+    rgb: np.ndarray
+    white: np.ndarray
+    coverage: np.ndarray
+    ink_mask: np.ndarray
+    mirror: bool
+    rgb_layer: np.ndarray | None = None       # (h, w, 3) layer sRGB, for the CMYK separation
+    layer_valid: np.ndarray | None = None     # (h, w) bool: layer pixels with ink
+    pixel_pitch_mm: float = 0.0
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return self.white.shape  # type: ignore[return-value]
+
+
+def _disc(radius: int) -> np.ndarray:
+    r = np.arange(-radius, radius + 1)
+    return (r[:, None] ** 2 + r[None, :] ** 2) <= radius * radius
+
+
+def _choke(white: np.ndarray, dots: int) -> np.ndarray:
+    if dots <= 0 or not white.any():
+        return white
+    return ndimage.grey_erosion(white, footprint=_disc(dots), mode="constant", cval=0.0)
+
+
+def plan_flatbed_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
+                       index: int, *, mirror: bool | None = None) -> FlatbedLayer:
+    """Plan one layer for a flatbed printer.
+
+    Parameters
+    ----------
+    rgba : (H, W, 4) uint8
+        The layer: sRGB colour, alpha = coverage.
+    pixel_pitch_mm : float
+        Layer pixel size on the tile, mm.
+    printer : FlatbedProfile
+        Needs ``dpi, white_mode, white_density, mirror`` and ``choke_dots()``.
+    tile : TileProfile
+        Needs ``width_mm, height_mm``.
+    index : int
+        Layer index.
+    mirror : bool, optional
+        Override the profile's ``mirror``.
+    """
+    rgba = np.asarray(rgba)
+    if rgba.ndim != 3 or rgba.shape[2] != 4 or rgba.dtype != np.uint8:
+        raise ValueError(f"layer must be (H, W, 4) uint8, got {rgba.shape} {rgba.dtype}")
+    dpi = int(printer.dpi)
+    shape = tile_dots(tile, dpi)
+    mode = printer.white_mode
+    mirror = bool(printer.mirror if mirror is None else mirror)
+    alpha = rgba[..., 3].astype(np.float32) / 255.0
+    coverage = sheet.resample_nearest(alpha, pixel_pitch_mm, shape, dpi, fill=0.0)
+    coverage = coverage.astype(np.float32)
+    density = float(printer.white_density)
+    if mode == "flood":
+        white = np.full(shape, density, np.float32)
+    elif mode == "none":
+        white = np.zeros(shape, np.float32)
+    else:
+        white = _choke(coverage * density, printer.choke_dots()).astype(np.float32)
+    rgb = np.ones(shape + (3,), np.float32)
+    ink_mask = coverage > 0 if mode != "only" else np.zeros(shape, bool)
+    valid = alpha > 0
+    if ink_mask.any():
+        colour = sheet.resample_bilinear(rgba[..., :3].astype(np.float32) / 255.0,
+                                         pixel_pitch_mm, shape, dpi, valid=valid)
+        rgb = 1.0 - coverage[..., None] * (1.0 - np.clip(colour, 0.0, 1.0))
+        rgb[~ink_mask] = 1.0
+    if mirror:
+        rgb, white, coverage, ink_mask = (a[:, ::-1].copy() for a in (rgb, white, coverage,
+                                                                        ink_mask))
+    return FlatbedLayer(index, dpi, rgb.astype(np.float32), white, coverage, ink_mask, mirror,
+                        rgba[..., :3].astype(np.float32) / 255.0, valid, float(pixel_pitch_mm))
+
+
+def _cmyk(layer: FlatbedLayer, inks: tuple[str, ...], shape: tuple[int, int]) -> dict[str, np.ndarray]:
+    """CMY(K) ink amounts at the printer's resolution, scaled by coverage (mirrored if needed)."""
+    out = {ink: np.zeros(shape, np.float32) for ink in inks}
+    if not layer.ink_mask.any() or layer.rgb_layer is None:
+        return out
+    valid = layer.layer_valid
+    cov = separate(layer.rgb_layer[valid], inks)
+    stack = np.zeros(valid.shape + (len(inks),), np.float32)
+    stack[valid] = np.stack([cov[i] for i in inks], axis=-1)
+    dots = sheet.resample_bilinear(stack, layer.pixel_pitch_mm, shape, layer.dpi, valid=valid)
+    if layer.mirror:
+        dots = dots[:, ::-1]
+    cover = np.where(layer.ink_mask, layer.coverage, 0.0)
+    return {ink: np.clip(dots[..., k] * cover, 0.0, 1.0).astype(np.float32)
+            for k, ink in enumerate(inks)}
+
+
+def print_file(layer: FlatbedLayer, printer: Any, tile: Any) -> bytes:
+    """The hot-folder TIFF of a planned layer: colour (RGB or CMYK) plus the named white spot
+    channel (none when ``white.mode`` is ``none``), sized exactly to the tile."""
+    spots = []
+    if printer.white_mode != "none":
+        spots.append((SpotChannel(printer.white_channel_name,
+                                  tuple(printer.white_display_rgb)), layer.white))
+    if printer.colour_model == "cmyk":
+        inks = ("cyan", "magenta", "yellow", "black")
+        amounts = _cmyk(layer, inks, layer.shape)
+        colour = np.stack([amounts[i] for i in inks], axis=-1)
+    else:
+        colour = layer.rgb
+    return encode_print_tiff(colour, spots, size_mm=(tile.width_mm, tile.height_mm),
+                             colour_model=printer.colour_model, bits=printer.bits_per_sample,
+                             compression=printer.compression, inverted=printer.white_inverted)
+
+
+def escp2_planes(layer: FlatbedLayer, inks: tuple[str, ...], bits: int) -> dict[str, np.ndarray]:
+    """Halftoned dot planes for the ESC/P2 driver: ink -> (rows, cols) uint8 in 0 .. 2**bits - 1.
+
+    Colour inks come from the CMY(K) separation of the layer (times coverage), white from
+    ``layer.white``; each plane is a blue-noise multi-level halftone with its own seed
+    (:data:`ESCP2_SEED` + 1000 x layer index). Planes without a dot are left out.
+    """
+    levels = (1 << int(bits)) - 1
+    amounts = _cmyk(layer, tuple(inks), layer.shape)
+    amounts["white"] = layer.white
+    out = {}
+    for ink, amount in amounts.items():
+        if not amount.any():
+            continue
+        plane = blue_noise_levels(amount, levels, 1000 * layer.index + ESCP2_SEED.get(ink, 9))
+        if plane.any():
+            out[ink] = plane
+    return out
