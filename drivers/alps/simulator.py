@@ -55,7 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.ledger import append_jsonl, read_jsonl, write_png_atomic
+from drivers.sim_support import append_jsonl, parse_faults, read_jsonl, write_png_atomic
 
 from .opcodes import CASSETTE_BARCODE, LINK, MAX_CHUNK, StatusState, command_bytes
 from .status import encode_status
@@ -104,17 +104,6 @@ class RejectedJob:
     message: str
 
 
-def _to_uint8(image: np.ndarray) -> np.ndarray:
-    a = np.asarray(image)
-    if a.dtype != np.uint8:
-        a = np.round(np.clip(a.astype(np.float64), 0.0, 1.0) * 255.0).astype(np.uint8)
-    return a
-
-
-def _write_png_atomic(path: Path, image: np.ndarray) -> None:
-    write_png_atomic(path, _to_uint8(image))
-
-
 class SimulatedAlps:
     """The printer side of the link. See the module docstring for behaviour and faults.
 
@@ -156,12 +145,7 @@ class SimulatedAlps:
             if c is not None and c not in CASSETTE_BARCODE:
                 raise ValueError(f"unknown cassette {c!r}: use one of "
                                  f"{', '.join(CASSETTE_BARCODE)}")
-        if isinstance(fault, str):
-            fault = [f for f in fault.replace(" ", "").split(",") if f]
-        self.faults: set[str] = set(fault or ())
-        unknown = self.faults - set(FAULTS)
-        if unknown:
-            raise ValueError(f"unknown fault(s) {sorted(unknown)}: use {', '.join(FAULTS)}")
+        self.faults: set[str] = parse_faults(fault, FAULTS)
         self.after, self.delay_s = int(after), float(delay_s)
         self.ribbon_out_ink = ink or (self.cassettes[0] if self.cassettes else None)
         self.out = Path(out) if out else None
@@ -474,7 +458,7 @@ class SimulatedAlps:
                 self.out.mkdir(parents=True, exist_ok=True)
                 for kind, image in (("reflected", record.reflected), ("film", record.film)):
                     path = self.out / f"job-{record.index:03d}-{kind}.png"
-                    _write_png_atomic(path, image)
+                    write_png_atomic(path, image)
                     record.paths[kind] = path
         self.printed.append(record)
 

@@ -50,7 +50,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.alps.simulator import LEDGER_NAME, read_ledger
-from drivers.ledger import append_jsonl, write_png_atomic
+from drivers.sim_support import append_jsonl, parse_faults, write_png_atomic
 
 from .decoder import DecodedEscp2, Escp2DecodeError, colour_names, decode_job, next_token
 from .opcodes import command_bytes, remote_block, remote_bytes
@@ -102,10 +102,6 @@ class Escp2RejectedJob:
     def error(self) -> str:
         """Same as ``message`` (the decode error or the fault's text)."""
         return self.message
-
-
-def _write_png_atomic(path: Path, image: np.ndarray) -> None:
-    write_png_atomic(path, image)
 
 
 def _inked_box(decoded: DecodedEscp2) -> tuple[int, int, int, int] | None:
@@ -218,12 +214,7 @@ class SimulatedEscp2:
         colour_names(white_code)        # ValueError: not a byte, or a table colour's byte
         self.model = str(model)
         self.white_code = None if white_code is None else int(white_code)
-        if isinstance(fault, str):
-            fault = [f for f in fault.replace(" ", "").split(",") if f]
-        self.faults: set[str] = set(fault or ())
-        unknown = self.faults - set(FAULTS)
-        if unknown:
-            raise ValueError(f"unknown fault(s) {sorted(unknown)}: use {', '.join(FAULTS)}")
+        self.faults: set[str] = parse_faults(fault, FAULTS)
         self.after = int(after)
         self.out = Path(out) if out else None
         self.render = bool(render)
@@ -380,7 +371,7 @@ class SimulatedEscp2:
                 record.image = render_printed(decoded, record.box)
                 if self.out is not None:
                     path = self.out / f"job-{index:03d}-printed.png"
-                    _write_png_atomic(path, record.image)
+                    write_png_atomic(path, record.image)
                     record.paths["printed"] = path
         self.printed.append(record)
 

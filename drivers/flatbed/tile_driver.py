@@ -249,7 +249,6 @@ class HotFolderTileDriver(_FlatbedBase):
             raise fault from exc
         if on_status is not None:
             on_status(TileStatus(0, 1, True, outcome.text))
-        self.last_job = (job_id, names, outcome)
         return TileOutcome(self.device, outcome.state == "printed", total,
                            time.monotonic() - started)
 
@@ -380,9 +379,7 @@ class Escp2TileDriver(_FlatbedBase):
         dots = ", ".join(f"{ink} {100 * float((p > 0).mean()):.1f}%" for ink, p in planes.items())
         text = (f"layer {index} on {self.tile.id}: ESC/P2 {cols} x {rows} dots at {plan.dpi} dpi, "
                 f"{self.bits}-bit dots, {len(data) / 1e6:.2f} MB, dots {dots}")
-        prepared = PreparedTile(index, data, self.inks(index), text, self.estimate_seconds(index))
-        prepared.mirror = plan.mirror   # type: ignore[attr-defined]
-        return prepared
+        return PreparedTile(index, data, self.inks(index), text, self.estimate_seconds(index))
 
     def send(self, prepared: PreparedTile, progress: Progress | None = None,
              on_status: Callable[[TileStatus], None] | None = None) -> TileOutcome:

@@ -60,7 +60,6 @@ from __future__ import annotations
 import errno as _errno
 import hashlib
 import importlib
-import io
 import os
 import shutil
 import threading
@@ -72,9 +71,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.ledger import append_jsonl, read_jsonl
+from drivers.sim_support import append_jsonl, parse_faults, read_jsonl, write_png_atomic
 
-from fab.exchange.atomic import atomic_write_bytes
 
 from .tickets import (TICKET_SUFFIX, TICKETS, TicketError, TicketInfo, check_job_id,
                       read_ticket)
@@ -155,21 +153,6 @@ def read_ledger(out: str | os.PathLike) -> list[dict]:
     return read_jsonl(Path(out) / LEDGER_NAME)
 
 
-def _png_bytes(image: np.ndarray) -> bytes:
-    from PIL import Image
-
-    a = np.asarray(image)
-    if a.dtype != np.uint8:
-        a = np.round(np.clip(a.astype(np.float64), 0.0, 1.0) * 255.0).astype(np.uint8)
-    if a.ndim not in (2, 3) or (a.ndim == 3 and a.shape[2] not in (1, 3, 4)):
-        raise ValueError(f"a preview must be (H, W), (H, W, 3) or (H, W, 4), not {a.shape}")
-    if a.ndim == 3 and a.shape[2] == 1:
-        a = a[:, :, 0]
-    buf = io.BytesIO()
-    Image.fromarray(a).save(buf, format="PNG")
-    return buf.getvalue()
-
-
 def _move(src: Path, dst: Path) -> None:
     dst.parent.mkdir(parents=True, exist_ok=True)
     try:
@@ -178,16 +161,6 @@ def _move(src: Path, dst: Path) -> None:
         if exc.errno != _errno.EXDEV:
             raise
         shutil.move(os.fspath(src), os.fspath(dst))
-
-
-def _parse_faults(faults: str | Iterable[str]) -> set[str]:
-    if isinstance(faults, str):
-        faults = faults.split(",")
-    names = {f.strip() for f in faults if f and f.strip()}
-    unknown = names - set(FAULTS)
-    if unknown:
-        raise ValueError(f"unknown RIP fault(s) {sorted(unknown)}: use {', '.join(FAULTS)}")
-    return names
 
 
 class SimulatedRip:
@@ -246,7 +219,7 @@ class SimulatedRip:
         self.validator = validator
         self.ticket = ticket
         self.settle_s, self.poll_s = float(settle_s), max(float(poll_s), 1e-3)
-        self.faults = _parse_faults(faults)
+        self.faults = parse_faults(faults, FAULTS, "RIP fault")
         self.after = int(after)
         self.process_s = float(process_s)
         if self.process_s <= 0 and "slow" in self.faults:
@@ -431,7 +404,7 @@ class SimulatedRip:
                 for k, image in enumerate(job.previews):
                     path = self.out / (f"{job.job_id}.png" if k == 0 else
                                        f"{job.job_id}-{k + 1}.png")
-                    atomic_write_bytes(path, _png_bytes(image))
+                    write_png_atomic(path, image)
                     preview = preview or path
             self._write_ledger(job, status, reason, preview)
         report = write_report(self.layout, job.job_id, status, reason=reason, files=job.names,
@@ -465,6 +438,24 @@ class SimulatedRip:
             except Exception as exc:              # keep serving, as a RIP would; keep the error
                 self.errors.append(exc)
             stop.wait(self.poll_s)
+
+    def serve_reporting(self, say: Callable[[str], None]) -> int:
+        """Poll in this thread, telling ``say`` each finished job, until Ctrl-C (returns 0) or the
+        ``crash`` fault strikes (returns 1): the loop of the command-line RIPs."""
+        seen = 0
+        try:
+            while not self.crashed:
+                self.poll_once()
+                for job in self.finished[seen:]:
+                    why = f": {'; '.join(job.problems)}" if job.problems else ""
+                    say(f"{job.job_id}: {job.status}{why}")
+                seen = len(self.finished)
+                time.sleep(self.poll_s)
+        except KeyboardInterrupt:
+            return 0
+        say(f"the simulated RIP crashed (fault=crash): the job it took stays in "
+            f"{self.working_dir}")
+        return 1
 
     def start(self) -> None:
         """Poll in a daemon thread until :meth:`stop`."""
@@ -539,19 +530,7 @@ def main(argv: list[str] | None = None) -> int:
                        poll_s=args.poll_s, faults=args.fault, after=args.after,
                        process_s=args.process_s, out=args.out)
     print(f"simulated RIP polling {layout.input_dir} (ctrl-C to stop)", flush=True)
-    seen = 0
-    try:
-        while not rip.crashed:
-            rip.poll_once()
-            for job in rip.finished[seen:]:
-                print(f"{job.job_id}: {job.status}" + (f" ({job.reason})" if job.problems
-                                                       else ""), flush=True)
-            seen = len(rip.finished)
-            time.sleep(rip.poll_s)
-    except KeyboardInterrupt:
-        return 0
-    print("the simulated RIP crashed (fault=crash)", flush=True)
-    return 1
+    return rip.serve_reporting(lambda text: print(text, flush=True))
 
 
 if __name__ == "__main__":          # pragma: no cover

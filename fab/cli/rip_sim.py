@@ -11,7 +11,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-import time
 
 __all__ = ["add_parser", "run"]
 
@@ -63,17 +62,4 @@ def run(args: argparse.Namespace) -> int:
         return 2
     print(f"simulated RIP for {printer.id} ({tile.id}) polling {layout.input_dir}; "
           f"{hf['ticket']} tickets; Ctrl-C to stop", flush=True)
-    seen = 0
-    try:
-        while not rip.crashed:
-            rip.poll_once()
-            for job in rip.finished[seen:]:
-                why = f": {'; '.join(job.problems)}" if job.problems else ""
-                print(f"{job.job_id}: {job.status}{why}", flush=True)
-            seen = len(rip.finished)
-            time.sleep(rip.poll_s)
-    except KeyboardInterrupt:
-        return 0
-    print("the simulated RIP crashed (--fault crash): the job it took stays in "
-          f"{rip.working_dir}", flush=True)
-    return 1
+    return rip.serve_reporting(lambda text: print(text, flush=True))
