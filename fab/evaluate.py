@@ -39,8 +39,9 @@ from fab.mesh import ColoredMesh, sample_albedo
 from fab.stack import Stack
 
 __all__ = [
-    "view_direction", "composite_stack", "render_mesh", "band_px", "silhouette_bands",
-    "ViewScore", "score_view", "score_stack", "mesh_in_stack_coordinates", "DEFAULT_VIEWS",
+    "view_direction", "layer_offsets", "overlap_slices", "composite_stack", "render_mesh",
+    "band_px", "silhouette_bands", "ViewScore", "score_view", "score_stack",
+    "mesh_in_stack_coordinates", "DEFAULT_VIEWS",
 ]
 
 #: The views :func:`score_stack` judges by default: straight on, then 30 and 40 degrees at four
@@ -68,7 +69,7 @@ def view_direction(theta_deg: float, phi_deg: float) -> np.ndarray:
     return np.array([math.sin(th) * math.cos(ph), math.sin(th) * math.sin(ph), math.cos(th)])
 
 
-def _layer_offsets(z_mm, pitch_mm: float, theta_deg: float, phi_deg: float) -> np.ndarray:
+def layer_offsets(z_mm, pitch_mm: float, theta_deg: float, phi_deg: float) -> np.ndarray:
     """(L, 2) int: (row, col) offset of the layer pixel each output pixel samples, per layer.
 
     The ray of output pixel (r, c) crosses layer k at column coordinate ``c + 0.5 + s_x`` (in
@@ -82,7 +83,7 @@ def _layer_offsets(z_mm, pitch_mm: float, theta_deg: float, phi_deg: float) -> n
     return np.floor(0.5 + np.round(s, 9)).astype(np.int64)
 
 
-def _overlap(n: int, shift: int) -> tuple[slice, slice] | None:
+def overlap_slices(n: int, shift: int) -> tuple[slice, slice] | None:
     """Slices (output, layer) along one axis where output index i samples layer index i + shift."""
     lo, hi = max(0, -shift), min(n, n - shift)
     if hi <= lo:
@@ -129,8 +130,8 @@ def composite_stack(rgba: np.ndarray, z_mm, pitch_mm: float, theta_deg: float,
         raise ValueError(f"theta {theta_deg} deg: expected 0 <= theta < 90")
     colour = np.zeros((h, w, 3), dtype=np.float32)
     alpha = np.zeros((h, w), dtype=np.float32)
-    for k, (dr, dc) in enumerate(_layer_offsets(z_mm, pitch_mm, theta_deg, phi_deg)):
-        rows, cols = _overlap(h, int(dr)), _overlap(w, int(dc))
+    for k, (dr, dc) in enumerate(layer_offsets(z_mm, pitch_mm, theta_deg, phi_deg)):
+        rows, cols = overlap_slices(h, int(dr)), overlap_slices(w, int(dc))
         if rows is None or cols is None:
             continue  # the whole layer lies outside this view's rays
         layer = rgba[k, rows[1], cols[1]]

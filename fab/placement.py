@@ -19,7 +19,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Placement", "parse_view", "place_model", "place_on_tile", "ViewSpecError"]
+__all__ = ["Placement", "parse_view", "place_model", "place_on_tile", "tile_pixels",
+           "ViewSpecError"]
 
 
 class ViewSpecError(ValueError):
@@ -115,6 +116,27 @@ class Placement:
         return self.spacing_mm / self.pixel_pitch_mm
 
 
+def tile_pixels(width_mm: float, height_mm: float, resolution_px: int | None = None,
+                dpi: float | None = None) -> tuple[float, int, int]:
+    """(pixel pitch in mm, width_px, height_px) of a tile's layer images.
+
+    ``resolution_px`` pixels along the tile's long side (default 1024), or ``dpi`` pixels per
+    inch; ValueError when both are given or either is out of range.
+    """
+    if resolution_px is not None and dpi is not None:
+        raise ValueError("give either resolution_px or dpi, not both")
+    if dpi is not None:
+        if not dpi > 0:
+            raise ValueError(f"dpi must be > 0, got {dpi}")
+        pitch = 25.4 / float(dpi)
+    else:
+        resolution_px = 1024 if resolution_px is None else int(resolution_px)
+        if resolution_px < 8:
+            raise ValueError(f"resolution must be at least 8 px, got {resolution_px}")
+        pitch = max(width_mm, height_mm) / resolution_px
+    return pitch, max(1, int(round(width_mm / pitch))), max(1, int(round(height_mm / pitch)))
+
+
 def place_model(vertices: np.ndarray, rotation: np.ndarray, *, width_mm: float, height_mm: float,
                 margin_mm: float, spacing_mm: float, layers: int, resolution_px: int | None = None,
                 dpi: float | None = None, depth_margin: float = 0.05) -> Placement:
@@ -141,19 +163,7 @@ def place_model(vertices: np.ndarray, rotation: np.ndarray, *, width_mm: float, 
     """
     if layers < 1:
         raise ValueError(f"layers must be >= 1, got {layers}")
-    if resolution_px is not None and dpi is not None:
-        raise ValueError("give either resolution_px or dpi, not both")
-    if dpi is not None:
-        if not dpi > 0:
-            raise ValueError(f"dpi must be > 0, got {dpi}")
-        pitch = 25.4 / dpi
-    else:
-        resolution_px = 1024 if resolution_px is None else int(resolution_px)
-        if resolution_px < 8:
-            raise ValueError(f"resolution must be at least 8 px, got {resolution_px}")
-        pitch = max(width_mm, height_mm) / resolution_px
-    width_px = max(1, int(round(width_mm / pitch)))
-    height_px = max(1, int(round(height_mm / pitch)))
+    pitch, width_px, height_px = tile_pixels(width_mm, height_mm, resolution_px, dpi)
     rotated = np.asarray(vertices, np.float64) @ rotation.T
     lo, hi = rotated.min(0), rotated.max(0)
     extent = np.maximum(hi - lo, 1e-12)

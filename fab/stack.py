@@ -13,10 +13,13 @@ from typing import Any
 
 import numpy as np
 
-__all__ = ["Stack", "STACK_FORMAT", "STACK_VERSION"]
+__all__ = ["Stack", "STACK_FORMAT", "STACK_VERSION", "KINDS"]
 
 STACK_FORMAT = "multilayer-stack"
 STACK_VERSION = 1
+#: What a stack holds: opaque surface layers, or backlit volume layers (transmittance images,
+#: :mod:`fab.volume.encoding`).
+KINDS = ("surface", "volume")
 
 
 @dataclass
@@ -27,7 +30,9 @@ class Stack:
     ----------
     kind : {"surface", "volume"}
     images : list of (H, W, 4) uint8
-        Front to back. RGB is sRGB-encoded colour; alpha is ink coverage (surfaces: 0 or 255).
+        Front to back. Surfaces: RGB is sRGB-encoded colour, alpha is ink coverage (0 or 255).
+        Volumes: the image composited over white is the layer's sRGB-encoded transmittance
+        (:mod:`fab.volume.encoding`).
     z_mm : (L,) float
         Depth of each layer's ink plane; ``z_mm[0] == 0`` for the front layer.
     pixel_pitch_mm : float

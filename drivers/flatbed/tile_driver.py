@@ -202,11 +202,12 @@ class HotFolderTileDriver(_FlatbedBase):
         plan = self._plan(index)
         data = print_file(plan, self.printer, self.tile)
         cov = float(plan.coverage.mean())
+        spot = ("" if self.printer.white_mode == "none"
+                else f" + '{self.printer.white_channel_name}'")
         text = (f"layer {index} on {self.tile.id}: one job ({pass_label(self.printer)}), "
                 f"{plan.shape[1]} x {plan.shape[0]} px at {self.printer.dpi} dpi, "
-                f"{self.printer.bits_per_sample}-bit {self.printer.colour_model.upper()} + "
-                f"'{self.printer.white_channel_name}', {len(data) / 1e6:.2f} MB, coverage "
-                f"{100 * cov:.1f}%")
+                f"{self.printer.bits_per_sample}-bit {self.printer.colour_model.upper()}{spot}, "
+                f"{len(data) / 1e6:.2f} MB, coverage {100 * cov:.1f}%")
         return PreparedTile(index, data, self.inks(index), text, self.estimate_seconds(index))
 
     def send(self, prepared: PreparedTile, progress: Progress | None = None,
@@ -298,10 +299,13 @@ class HotFolderTileDriver(_FlatbedBase):
         notes = super().setup_notes()
         where = ("the simulated RIP's hot folder" if self.simulator is not None
                  else "hot folder")
-        notes.append(f"{where} {self.layout.input_dir}; the RIP's queue must map the spot "
-                     f"channel '{p.white_channel_name}' to white ink"
-                     + (" (its value polarity is unverified: check the first tile)"
-                        if not p.white_inverted else ""))
+        if p.white_mode == "none":
+            notes.append(f"{where} {self.layout.input_dir}; the files carry no white channel")
+        else:
+            notes.append(f"{where} {self.layout.input_dir}; the RIP's queue must map the spot "
+                         f"channel '{p.white_channel_name}' to white ink"
+                         + (" (its value polarity is unverified: check the first tile)"
+                            if not p.white_inverted else ""))
         ticket = {"durst": "Durst HotfolderJob XML", "printfactory": "PrintFactory Job XML",
                   "json": "JSON", "none": "no"}[self.ticket_kind]
         notes.append(f"{ticket} ticket; each tile waits for the RIP's verdict (up to "
@@ -334,7 +338,8 @@ class Escp2TileDriver(_FlatbedBase):
         self.timeout_s = float(timeout_s)
         self.simulated = self.device.startswith("sim://")
         real = not (self.simulated or self.device.startswith("file://"))
-        if real and not e["white_code_verified"] and not allow_unverified:
+        uses_white = printer.white_mode != "none"     # no white plane is sent otherwise
+        if real and uses_white and not e["white_code_verified"] and not allow_unverified:
             raise ValueError(
                 f"printer {printer.id}: the ESC/P2 white channel byte "
                 f"0x{self.white_code:02X} is unverified ('escp2.white_code_verified = false' in "
@@ -432,11 +437,12 @@ class Escp2TileDriver(_FlatbedBase):
     def setup_notes(self) -> list[str]:
         notes = super().setup_notes()
         e = self.printer.escp2
-        if not e["white_code_verified"]:
+        white = self.printer.white_mode != "none"
+        if white and not e["white_code_verified"]:
             notes.append(f"warning: the ESC/P2 white channel byte 0x{self.white_code:02X} is "
                          f"UNVERIFIED (profile {self.printer.id})")
         notes.append(f"ESC/P2 to {self.device}: {self.bits}-bit dots, inks "
-                     f"{', '.join(self.colour_inks)} + white")
+                     f"{', '.join(self.colour_inks)}" + (" + white" if white else ""))
         return notes
 
 

@@ -29,20 +29,33 @@ THUMB_MAX = 256
 TILE_THUMB_MAX = 128
 
 
+def _area_weights(n: int, n_out: int):
+    """(n_out, n) sparse: the fraction of output cell o covered by input sample i, for ``n``
+    samples of width 1 spread evenly over ``n_out`` cells (each row sums to 1)."""
+    from scipy import sparse
+
+    f = n / n_out                                    # samples per cell
+    i = np.arange(n)
+    first = np.floor(i / f).astype(np.int64)
+    span = int(np.ceil(1.0 / f)) + 1
+    cells = first[:, None] + np.arange(span)[None, :]
+    overlap = (np.minimum(i[:, None] + 1.0, (cells + 1) * f)
+               - np.maximum(i[:, None].astype(float), cells * f)) / f
+    keep = (cells < n_out) & (overlap > 0)
+    rows = np.broadcast_to(i[:, None], cells.shape)
+    return sparse.csr_matrix((overlap[keep], (cells[keep], rows[keep])), shape=(n_out, n))
+
+
 def _area_resample(x: np.ndarray, n_out: int, axis: int) -> np.ndarray:
     """Mean of a piecewise-constant signal over ``n_out`` equal cells along ``axis``.
 
-    The cumulative sum (float64) is interpolated linearly at the cell edges, which is exact for
-    a signal constant on each sample, whatever the (non-integer) samples-per-cell factor.
+    Exact for a signal constant on each sample, whatever the (non-integer) samples-per-cell
+    factor: each cell is the overlap-weighted mean of the samples it covers (a sparse product).
     """
-    x = np.moveaxis(np.asarray(x, np.float64), axis, 0)
+    x = np.moveaxis(np.asarray(x, np.float32), axis, 0)
     n = x.shape[0]
-    s = np.concatenate([np.zeros((1,) + x.shape[1:]), np.cumsum(x, axis=0)])
-    pos = np.arange(n_out + 1) * (n / n_out)
-    k = np.minimum(np.floor(pos).astype(np.int64), n - 1)
-    frac = (pos - k).reshape((-1,) + (1,) * (x.ndim - 1))
-    edges = s[k] + frac * (s[k + 1] - s[k])
-    return np.moveaxis(np.diff(edges, axis=0) / (n / n_out), 0, axis)
+    out = _area_weights(n, int(n_out)) @ x.reshape(n, -1)
+    return np.moveaxis(np.asarray(out, np.float32).reshape((int(n_out),) + x.shape[1:]), 0, axis)
 
 
 def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
@@ -137,7 +150,8 @@ def _view_name(theta: float, phi: float) -> str:
 
 def write_dry_run_pictures(folder: Path, layers_rgba: list[np.ndarray], z_mm, pitch_mm: float,
                            theta_max_deg: float, views: list[tuple[float, float]] | None = None,
-                           tile_labels: list[str] | None = None) -> list[Path]:
+                           tile_labels: list[str] | None = None, kind: str = "surface"
+                           ) -> list[Path]:
     """Write the pictures of a dry run into ``folder``, each file atomically.
 
     Parameters
@@ -156,6 +170,11 @@ def write_dry_run_pictures(folder: Path, layers_rgba: list[np.ndarray], z_mm, pi
         Default :func:`default_dry_run_views`.
     tile_labels : list of str, optional
         One per layer, under its thumbnail (default ``"tile NN"``).
+    kind : {"surface", "volume"}
+        The stack's kind. Surface tiles are composited with *over* onto a checkerboard; volume
+        tiles are colour filters, so the assembled views are the backlit product of their
+        transmittances (:func:`fab.volume.render.backlit_view`) on a white light box and each
+        tile is shown over white.
 
     Returns
     -------
@@ -187,14 +206,28 @@ def write_dry_run_pictures(folder: Path, layers_rgba: list[np.ndarray], z_mm, pi
 
     for k, layer in enumerate(layers):
         save(f"tile_{k:02d}.png", to_uint8(layer))
-    stack, shown = np.stack(layers), []
+    shown = []
+    if kind == "volume":
+        from fab.volume.render import backlit_view
+
+        images = [to_uint8(layer) for layer in layers]
+        background = np.ones((h, w, 3), np.float32)
+
+        def view(theta: float, phi: float) -> np.ndarray:
+            return linear_to_srgb(backlit_view(images, z_mm, pitch_mm, theta, phi))
+    else:
+        stack = np.stack(layers)
+        background = checkerboard(h, w)
+
+        def view(theta: float, phi: float) -> np.ndarray:
+            return over_background(composite_stack(stack, z_mm, pitch_mm, theta, phi))
     for theta, phi in views:
-        image = over_background(composite_stack(stack, z_mm, pitch_mm, theta, phi))
+        image = view(theta, phi)
         shown.append(image)
         save(_view_name(theta, phi), to_uint8(image))
     top = contact_sheet([[im] for im in shown], ["assembled"],
                         [[f"theta {t:g}  phi {p:g}"] for t, p in views], thumb_max=THUMB_MAX)
-    bottom = contact_sheet([[over_background(a, checkerboard(h, w))] for a in layers], ["tiles"],
+    bottom = contact_sheet([[over_background(a, background)] for a in layers], ["tiles"],
                            [[label] for label in labels], thumb_max=TILE_THUMB_MAX)
     sheet = np.full((top.shape[0] + bottom.shape[0] - PAD, max(top.shape[1], bottom.shape[1]), 3),
                     255, np.uint8)

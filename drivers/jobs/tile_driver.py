@@ -23,11 +23,12 @@ from __future__ import annotations
 import hashlib
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 __all__ = ["TileDriver", "PreparedTile", "TileStatus", "TileOutcome", "AlpsTileDriver",
-           "check_stack_fits_tile", "TILE_DRIVERS", "make_tile_driver", "pass_for_head"]
+           "check_stack_fits_tile", "TILE_DRIVERS", "make_tile_driver", "pass_for_head",
+           "printer_for_stack"]
 
 Progress = Callable[[int, int], None]
 
@@ -300,10 +301,33 @@ TILE_DRIVERS: dict[str, Callable[..., TileDriver]] = {"alps-rgl": AlpsTileDriver
                                                       "flatbed": _flatbed}
 
 
+def printer_for_stack(printer: Any, stack: Any) -> Any:
+    """The printer profile as a stack of this kind needs it.
+
+    Volume stacks (``kind = "volume"``) are colour filters lit from behind: they need
+    semi-transparent continuous-tone ink and no white, which would block the light. A flatbed
+    prints them with its white channel off; a thermal-transfer printer (binary dots on a white
+    underbase) cannot, and is refused with a ValueError saying so.
+    """
+    if getattr(stack, "kind", "surface") != "volume":
+        return printer
+    key = getattr(printer, "driver", "alps-rgl")
+    if key != "flatbed":
+        raise ValueError(
+            f"printer {printer.id}: a volume stack is printed with semi-transparent ink and lit "
+            f"from behind, which needs a flatbed UV / Direct Jet printer (driver 'flatbed', e.g. "
+            f"dcs-directjet-1309); {key} prints binary dots on a white underbase")
+    if getattr(printer, "white_mode", "none") == "none":
+        return printer
+    return replace(printer, white_mode="none")
+
+
 def make_tile_driver(printer: Any, tile: Any, stack: Any, device_uri: str, **options) -> TileDriver:
-    """The TileDriver for ``printer.driver`` (ValueError naming the known ones)."""
+    """The TileDriver for ``printer.driver`` (ValueError naming the known ones, or when the
+    printer cannot print this kind of stack: :func:`printer_for_stack`)."""
     key = getattr(printer, "driver", "alps-rgl")
     if key not in TILE_DRIVERS:
         raise ValueError(f"printer {printer.id}: no print-job driver for {key!r} (known: "
                          f"{', '.join(sorted(TILE_DRIVERS))})")
+    printer = printer_for_stack(printer, stack)
     return TILE_DRIVERS[key](printer, tile, stack, device_uri, **options)

@@ -1,6 +1,7 @@
-"""``multilayer compute MESH --out DIR``: a textured mesh to a stack folder (DESIGN 3, 4).
+"""``multilayer compute MODEL --out DIR``: a textured mesh or a volume to a stack folder.
 
-Loads the mesh, places it (view direction, uniform scale to the tile), runs the surface pipeline
+Volumes (DICOM, NIfTI, TIFF stacks, NumPy arrays) are handed to :mod:`fab.cli.compute_volume`.
+For meshes (DESIGN 3, 4) it loads the mesh, places it (view direction, uniform scale to the tile), runs the surface pipeline
 layer by layer with progress on stderr, writes the stack folder atomically and ends with a
 summary. Exit codes: 0 done; 2 bad input (mesh, tile profile, arguments), nothing written.
 """
@@ -14,7 +15,7 @@ import time
 from pathlib import Path
 
 
-__all__ = ["add_parser", "run"]
+__all__ = ["add_parser", "run", "Progress", "file_sha256", "write_stack_folder"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
@@ -22,15 +23,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
 
     defaults = ProjectionOptions()
     p = subparsers.add_parser(
-        "compute", help="turn a textured mesh into a stack of layer images",
-        description="Turn a textured mesh (OBJ+MTL, PLY, GLB/glTF, STL) into a multilayer stack "
+        "compute", help="turn a textured mesh or a CT/MRI volume into a stack of layer images",
+        description="Turn a textured mesh (OBJ+MTL, PLY, GLB/glTF, STL) or a volume (DICOM series "
+                    "folder or file, NIfTI, TIFF stack, .npy/.npz) into a multilayer stack "
                     "folder: stack.json plus one RGBA PNG per layer, front to back.")
-    p.add_argument("mesh", help="the model file")
+    p.add_argument("mesh", metavar="MODEL", help="the mesh file, or the volume file or DICOM folder")
     p.add_argument("--out", required=True, help="stack folder to write (replaced atomically)")
     p.add_argument("--method", choices=sorted(PROJECTIONS), default="mean-view",
                    help="projection method (default: mean-view; the others are the paper's baselines)")
-    p.add_argument("--layers", type=int, default=9, help="number of layers / tiles (default 9)")
-    p.add_argument("--tile", default="borosilicate-4in", help="tile profile id or .toml path (default borosilicate-4in)")
+    p.add_argument("--layers", type=int,
+                   help="number of layers / tiles (default 9 for meshes, 17 for volumes)")
+    p.add_argument("--tile", help="tile profile id or .toml path (default borosilicate-4in for "
+                                  "meshes, acrylic-100mm for volumes)")
     res = p.add_mutually_exclusive_group()
     res.add_argument("--resolution", type=int, help="pixels on the tile's long side (default 1024)")
     res.add_argument("--dpi", type=float, help="pixels per inch instead of --resolution")
@@ -52,6 +56,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--bake", choices=["none", "ambient"], default="none",
                    help="bake lighting into the colour: 'ambient' multiplies by mesh ambient occlusion")
     p.add_argument("--quiet", action="store_true", help="no progress output")
+    from fab.cli import compute_volume
+
+    compute_volume.add_arguments(p)
     p.set_defaults(func=run)
     return p
 
@@ -73,7 +80,9 @@ def _colour_arg(text: str) -> tuple[float, float, float]:
     return tuple(float(v) for v in srgb_to_linear([v / 255 for v in values]))
 
 
-class _Progress:
+class Progress:
+    """Progress bar and messages on stderr (``stage [####----] layer k/L  t s``)."""
+
     def __init__(self, quiet: bool):
         self.quiet = quiet
         self.start = time.perf_counter()
@@ -98,26 +107,58 @@ class _Progress:
         sys.stderr.write(f"warning: {text}\n")
 
 
-def _sha256(path: Path) -> str:
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file, or of a folder's files (sorted by name; each name and content)."""
     h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        if path.is_dir():
+            h.update(str(file.relative_to(path)).encode() + b"\0")
+        with open(file, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
     return h.hexdigest()
 
 
+def write_stack_folder(stack, out: str) -> int:
+    """Write the stack folder; 0, or the exit code after saying why it could not be written
+    (2: ``out`` exists and is not a stack folder; 1: the write failed)."""
+    from fab.exchange.stack_folder import write_stack
+
+    try:
+        write_stack(stack, out)
+    except FileExistsError as exc:
+        print(f"multilayer compute: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"multilayer compute: error: cannot write {out}: {exc}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
+    from fab.exchange.volumes import is_volume_path
+
+    if is_volume_path(args.mesh):
+        from fab.cli import compute_volume
+
+        return compute_volume.run(args)
+    return _run_surface(args)
+
+
+def _run_surface(args: argparse.Namespace) -> int:
     from fab.absorption import AirlightModel
     from fab.exchange.mesh_files import MeshLoadError, load_mesh
-    from fab.exchange.stack_folder import write_stack
     from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
     from fab.placement import ViewSpecError, parse_view
     from fab.projection import ProjectionOptions
     from fab.stack import Stack
     from profiles import ProfileError, load_tile
 
-    progress = _Progress(args.quiet)
+    progress = Progress(args.quiet)
     started = time.perf_counter()
+    args.layers = 9 if args.layers is None else args.layers
+    args.tile = args.tile or "borosilicate-4in"
     try:
         if args.layers < 1:
             raise ValueError(f"--layers must be at least 1, got {args.layers}")
@@ -169,20 +210,15 @@ def run(args: argparse.Namespace) -> int:
     stack = Stack(
         kind="surface", images=result.images, z_mm=placement.z_mm, pixel_pitch_mm=placement.pixel_pitch_mm,
         theta_max_deg=theta, tile=tile.to_manifest(), model_to_stack=placement.model_to_stack,
-        source={"file": str(Path(args.mesh)), "sha256": _sha256(Path(args.mesh))},
+        source={"file": str(Path(args.mesh)), "sha256": file_sha256(Path(args.mesh))},
         steps=steps,
         extra={"seconds": {k: round(v, 4) for k, v in seconds.items()},
                "scale_mm_per_unit": placement.scale,
                "coverage_px": [int((im[..., 3] > 0).sum()) for im in result.images]})
     t0 = time.perf_counter()
-    try:
-        write_stack(stack, args.out)
-    except FileExistsError as exc:
-        print(f"multilayer compute: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"multilayer compute: error: cannot write {args.out}: {exc}", file=sys.stderr)
-        return 1
+    failed = write_stack_folder(stack, args.out)
+    if failed:
+        return failed
     seconds["write"] = time.perf_counter() - t0
     total = time.perf_counter() - started
     print(f"wrote {args.out}: {stack.n_layers} layers, {stack.width_px} x {stack.height_px} px "

@@ -1,6 +1,7 @@
 """``multilayer preview DIR``: render a stack folder from several directions and judge it.
 
-Reads the stack folder, renders the stack straight on and from oblique directions inside the
+Volume stacks (``kind = "volume"``) are rendered backlit beside a direct volume rendering of
+their source, by :mod:`fab.cli.preview_volume`. For surface stacks it reads the stack folder, renders the stack straight on and from oblique directions inside the
 viewing cone, and, when the source mesh is at hand, ray-casts the mesh along the same rays and
 scores cracks, ghosts and colour error (:mod:`fab.evaluate`). Writes one stack and one mesh PNG
 per view, ``contact_sheet.png`` and ``scores.json`` into ``DIR/preview/`` (or ``--out``), every
@@ -21,7 +22,8 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["add_parser", "run", "parse_views", "default_views", "view_name"]
+__all__ = ["add_parser", "run", "parse_views", "default_views", "view_name", "find_source",
+           "png_bytes", "u8", "nan_to_none"]
 
 DEFAULT_THETAS = (30.0, 40.0)
 DEFAULT_PHIS = (0.0, 90.0, 180.0, 270.0)
@@ -72,43 +74,45 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
         "preview", help="render a stack from several directions and score it against its mesh",
         description=__doc__.split("\n\n")[1], formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("folder", metavar="DIR", help="stack folder (stack.json + layer PNGs)")
-    parser.add_argument("--mesh", metavar="PATH",
-                        help="source mesh to compare with (default: the manifest's source.file, "
-                             "looked up relative to the current folder, then to DIR)")
+    parser.add_argument("--mesh", "--source", metavar="PATH", dest="mesh",
+                        help="source mesh or volume to compare with (default: the manifest's "
+                             "source.file, looked up relative to the current folder, then to DIR)")
     parser.add_argument("--views", metavar='"T,P;T,P"', type=parse_views,
                         help="view directions inside the medium, degrees (default: 0,0 and 30 "
                              "and 40 clamped to theta_max, at phi 0, 90, 180, 270)")
     parser.add_argument("--out", metavar="PNGDIR", help="output folder (default: DIR/preview)")
     parser.add_argument("--thumb", metavar="PX", type=int, default=256,
                         help="larger side of a contact-sheet thumbnail (default: 256)")
+    parser.add_argument("--preview-px", metavar="PX", type=int, dest="preview_px",
+                        help="volume stacks: larger side of the rendered views (default: 384)")
     parser.set_defaults(func=run)
     return parser
 
 
-def _png_bytes(image: np.ndarray) -> bytes:
+def png_bytes(image: np.ndarray) -> bytes:
     from PIL import Image
     buf = io.BytesIO()
     Image.fromarray(image).save(buf, format="PNG")
     return buf.getvalue()
 
 
-def _u8(image: np.ndarray) -> np.ndarray:
+def u8(image: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(np.asarray(image, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)
 
 
-def _find_mesh(stack, folder: Path, explicit: str | None) -> tuple[Path | None, str | None]:
-    """(path, note): the mesh file to use, or None and why not."""
+def find_source(stack, folder: Path, explicit: str | None) -> tuple[Path | None, str | None]:
+    """(path, note): the source file (or DICOM folder) to use, or None and why not."""
     if explicit:
         path = Path(explicit)
-        return (path, None) if path.is_file() else (None, f"--mesh {path}: not found")
+        return (path, None) if path.exists() else (None, f"--source {path}: not found")
     name = (stack.source or {}).get("file") if isinstance(stack.source, dict) else None
     if not name:
         return None, "the manifest names no source file"
     candidates = [Path(name)] if Path(name).is_absolute() else [Path.cwd() / name, folder / name]
     for path in candidates:
-        if path.is_file():
+        if path.exists():
             return path, None
-    return None, "source mesh %s not found (looked in %s)" % (
+    return None, "source %s not found (looked in %s)" % (
         name, ", ".join(str(p.parent) for p in candidates))
 
 
@@ -125,7 +129,7 @@ def _load_mesh(path: Path, default_colour=None):
         return None, f"cannot load mesh {path} ({type(exc).__name__}: {exc})"
 
 
-def _nan_to_none(value):
+def nan_to_none(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
@@ -165,7 +169,7 @@ def run(args: argparse.Namespace) -> int:
     folder = Path(args.folder)
     try:
         stack = read_stack(folder)
-        rgba = stack.rgba_float()
+        rgba = stack.rgba_float() if stack.kind != "volume" else None
     except Exception as exc:  # StackFormatError, or a manifest malformed beyond what it checks
         print(f"multilayer preview: cannot read stack folder {folder}: {exc}", file=sys.stderr)
         return 2
@@ -174,8 +178,12 @@ def run(args: argparse.Namespace) -> int:
         if theta > stack.theta_max_deg:
             print(f"note: view theta {theta:g} is outside the viewing cone "
                   f"(theta_max {stack.theta_max_deg:g} deg)", file=sys.stderr)
+    if stack.kind == "volume":
+        from fab.cli.preview_volume import run_volume
 
-    mesh_path, note = _find_mesh(stack, folder, getattr(args, "mesh", None))
+        return run_volume(args, stack, folder, views)
+
+    mesh_path, note = find_source(stack, folder, getattr(args, "mesh", None))
     if getattr(args, "mesh", None) and mesh_path is None:
         print(f"multilayer preview: {note}", file=sys.stderr)
         return 2
@@ -207,8 +215,8 @@ def run(args: argparse.Namespace) -> int:
                               preview.defect_overlay(im["stack"], im["cracks"], im["ghosts"])])
                 masks.append([None, None, marks])
                 captions.append(preview.caption_lines(theta, phi, score))
-                rows.append({"view": name, **{k: _nan_to_none(v) for k, v in asdict(score).items()}})
-                atomic_write_bytes(out / f"{name}_mesh.png", _png_bytes(_u8(mesh_img)))
+                rows.append({"view": name, **{k: nan_to_none(v) for k, v in asdict(score).items()}})
+                atomic_write_bytes(out / f"{name}_mesh.png", png_bytes(u8(mesh_img)))
             else:
                 image = evaluate.composite_stack(rgba, stack.z_mm, stack.pixel_pitch_mm, theta, phi)
                 stack_img = preview.over_background(image, background)
@@ -216,11 +224,11 @@ def run(args: argparse.Namespace) -> int:
                 captions.append(preview.caption_lines(theta, phi, None))
                 rows.append({"view": name, "theta_deg": theta, "phi_deg": phi,
                              "stack_covered_fraction": float(np.mean(image[..., 3] >= 0.5))})
-            atomic_write_bytes(out / f"{name}_stack.png", _png_bytes(_u8(stack_img)))
+            atomic_write_bytes(out / f"{name}_stack.png", png_bytes(u8(stack_img)))
         labels = ["mesh", "stack", "cracks/ghosts"] if mesh is not None else ["stack"]
         sheet = preview.contact_sheet(cells, labels, captions, thumb_max=thumb,
                                       masks=masks if mesh is not None else None)
-        atomic_write_bytes(out / "contact_sheet.png", _png_bytes(sheet))
+        atomic_write_bytes(out / "contact_sheet.png", png_bytes(sheet))
         report = {
             "stack": str(folder.resolve()),
             "mesh": None if mesh is None else str(mesh_path),

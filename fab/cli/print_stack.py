@@ -222,7 +222,8 @@ def _dry_run_pictures(folder, driver, runner, journal, stack) -> list[str]:
             layers.append(np.zeros(shape + (4,), np.float32))
             labels.append(f"tile {t.index:02d} ({t.state})")
     paths = write_dry_run_pictures(folder.path / "dry-run", layers, stack.z_mm,
-                                   stack.pixel_pitch_mm, stack.theta_max_deg, tile_labels=labels)
+                                   stack.pixel_pitch_mm, stack.theta_max_deg, tile_labels=labels,
+                                   kind=stack.kind)
     return [str(p) for p in paths]
 
 

@@ -16,13 +16,18 @@ import numpy as np
 from PIL import Image
 
 from fab.exchange.atomic import atomic_directory
-from fab.stack import STACK_FORMAT, STACK_VERSION, Stack
+from fab.stack import KINDS, STACK_FORMAT, STACK_VERSION, Stack
 
 __all__ = ["write_stack", "read_stack", "StackFormatError", "layer_file_name"]
 
 
 class StackFormatError(ValueError):
     """A stack folder that cannot be read; the message names the file and the problem."""
+
+
+#: zlib level of the layer PNGs: level 3 writes a 2835^2 layer in about half the time of the
+#: default 6 for files about 18 % larger.
+PNG_LEVEL = 3
 
 
 def layer_file_name(index: int) -> str:
@@ -82,7 +87,8 @@ def write_stack(stack: Stack, folder: str | os.PathLike, overwrite: bool = True)
         for k, image in enumerate(stack.images):
             if image.dtype != np.uint8 or image.ndim != 3 or image.shape[2] != 4:
                 raise ValueError(f"layer {k}: expected (H, W, 4) uint8, got {image.shape} {image.dtype}")
-            Image.fromarray(image, mode="RGBA").save(tmp / layer_file_name(k), optimize=False)
+            Image.fromarray(image, mode="RGBA").save(tmp / layer_file_name(k),
+                                                     compress_level=PNG_LEVEL)
         text = json.dumps(manifest(stack), indent=2)
         (tmp / "stack.json").write_text(text + "\n", encoding="utf-8")
     return folder
@@ -111,6 +117,8 @@ def read_stack(folder: str | os.PathLike) -> Stack:
         raise StackFormatError(f"{path}: format is {data['format']!r}, expected {STACK_FORMAT!r}")
     if data["version"] != STACK_VERSION:
         raise StackFormatError(f"{path}: version {data['version']} is not supported (this program reads {STACK_VERSION})")
+    if data["kind"] not in KINDS:
+        raise StackFormatError(f"{path}: kind {data['kind']!r} is not one of {', '.join(KINDS)}")
     images, z = [], []
     for entry in sorted(data["layers"], key=lambda e: e["index"]):
         image_path = folder / entry["image"]

@@ -1,0 +1,183 @@
+"""``multilayer preview DIR`` for volume stacks: the backlit stack beside a direct volume rendering.
+
+For every view it renders the stack as it looks on a white light box (the product of the
+layers' transmittances along each ray, :func:`fab.volume.render.backlit_view`), area-averaged to
+the preview size, and, when the source volume is at hand, casts the same rays through the source
+with the stack's transfer function (:func:`fab.volume.render.direct_volume_render`) and scores
+the difference (CIEDE2000 on the pixels that absorb). It writes ``VIEW_stack.png``,
+``VIEW_volume.png``, ``VIEW_delta_e.png``, ``contact_sheet.png`` and ``scores.json``, every file
+atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_volume", "DEFAULT_PREVIEW_PX", "delta_e_image"]
+
+DEFAULT_PREVIEW_PX = 384
+#: Colour difference shown as full scale in the difference image.
+DELTA_E_FULL_SCALE = 6.0
+
+
+def delta_e_image(delta_e: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(h, w, 3) float: black (no difference) through red to yellow (>= full scale); pixels
+    outside ``mask`` dark grey."""
+    v = np.clip(np.asarray(delta_e, np.float32) / DELTA_E_FULL_SCALE, 0.0, 1.0)
+    out = np.stack([np.clip(2 * v, 0, 1), np.clip(2 * v - 1, 0, 1), np.zeros_like(v)], axis=-1)
+    out[~mask] = 0.15
+    return out
+
+
+def _source_volume(stack, folder: Path, explicit: str | None):
+    """(Volume or None, note)."""
+    from fab.cli.preview import find_source
+    from fab.exchange.volumes import VolumeLoadError, load_volume
+
+    path, note = find_source(stack, folder, explicit)
+    if path is None:
+        return None, note
+    spacing = (stack.steps or {}).get("spacing_override")
+    try:
+        return load_volume(path, spacing_mm=None if spacing is None else tuple(spacing)), None
+    except VolumeLoadError as exc:
+        return None, str(exc)
+
+
+class _Reference:
+    """What the direct volume rendering needs, from the manifest and the source volume."""
+
+    def __init__(self, stack, volume):
+        from fab.volume.transfer import TransferFunction
+
+        entry = stack.steps["volume"]
+        self.transfer = TransferFunction.from_description(entry["transfer"])
+        index_to_stack = np.asarray(entry["index_to_stack"], np.float64).reshape(4, 4)
+        self.values = volume.data
+        self.stack_to_index = np.linalg.inv(index_to_stack)
+        # Path lengths: the placed volume is rendered as a solid object in the stack whose
+        # absorption per stack mm is the source's per source mm divided by the depth scale, so
+        # straight-on rays see the source's own line integrals and oblique rays cross it as
+        # they cross the printed stack (with depth="proportional" this is the source path).
+        self.stack_to_source = np.eye(3) / float(entry["scale_z"])
+        corners = np.array([[a, b, c, 1.0] for a in (-0.5, volume.shape[0] - 0.5)
+                            for b in (-0.5, volume.shape[1] - 0.5)
+                            for c in (-0.5, volume.shape[2] - 0.5)])
+        z = (corners @ index_to_stack.T)[:, 2]
+        self.z_range = (float(z.min()), float(z.max()))
+        self.step = float(min(np.linalg.norm(index_to_stack[:3, :3], axis=0)))
+        self.background = float(np.min(volume.data))
+
+    def render(self, shape, pitch, theta, phi):
+        from fab.volume.render import direct_volume_render
+
+        return direct_volume_render(self.values, self.stack_to_index, self.stack_to_source,
+                                    self.transfer.absorbance, self.background, shape, pitch,
+                                    self.z_range, theta, phi, step_mm=self.step)
+
+
+def _stats(values: np.ndarray) -> dict:
+    if values.size == 0:
+        return {"delta_e_mean": None, "delta_e_median": None, "delta_e_p95": None,
+                "delta_e_max": None}
+    return {"delta_e_mean": float(values.mean()), "delta_e_median": float(np.median(values)),
+            "delta_e_p95": float(np.percentile(values, 95)), "delta_e_max": float(values.max())}
+
+
+def _table(rows: list[dict], with_source: bool) -> str:
+    def num(v):
+        return "    n/a" if v is None else f"{v:7.2f}"
+
+    head = "view               theta    phi  absorbs  transmit"
+    if with_source:
+        head += "  dE mean  median     p95"
+    lines = [head]
+    for r in rows:
+        line = (f"{r['view']:<18} {r['theta_deg']:5g} {r['phi_deg']:6g} "
+                f"{100 * r['object_fraction']:7.2f}% {r['mean_transmittance']:9.3f}")
+        if with_source:
+            line += f"  {num(r['delta_e_mean'])} {num(r['delta_e_median'])} {num(r['delta_e_p95'])}"
+        lines.append(line)
+    return "\n".join(lines)
+
+
+def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
+    """The preview of a ``kind = "volume"`` stack; returns the exit code."""
+    from fab import preview
+    from fab.cli.preview import nan_to_none, png_bytes, u8, view_name
+    from fab.colour import delta_e_2000, linear_to_srgb
+    from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
+    from fab.volume.render import backlit_view, box_downsample, object_mask
+
+    volume, note = _source_volume(stack, folder, getattr(args, "mesh", None))
+    if getattr(args, "mesh", None) and volume is None:
+        print(f"multilayer preview: {note}", file=sys.stderr)
+        return 2
+    reference = None
+    if volume is not None:
+        try:
+            reference = _Reference(stack, volume)
+        except (KeyError, TypeError, ValueError) as exc:
+            note = f"the manifest's steps.volume cannot drive a rendering ({exc})"
+    if reference is None:
+        print(f"note: {note}: rendering the stack only", file=sys.stderr)
+    size = int(getattr(args, "preview_px", None) or DEFAULT_PREVIEW_PX)
+    h, w = stack.height_px, stack.width_px
+    factor = max(1.0, max(h, w) / size)
+    ph, pw = max(1, int(round(h / factor))), max(1, int(round(w / factor)))
+    pitch = stack.pixel_pitch_mm * w / pw
+    out = Path(args.out) if getattr(args, "out", None) else folder / "preview"
+    cells, captions, rows = [], [], []
+    try:
+        for theta, phi in views:
+            name = view_name(theta, phi)
+            lit = box_downsample(backlit_view(stack.images, stack.z_mm, stack.pixel_pitch_mm,
+                                              theta, phi), ph, pw)
+            lit_srgb = linear_to_srgb(lit)
+            row = {"view": name, "theta_deg": theta, "phi_deg": phi,
+                   "mean_transmittance": float(lit.mean())}
+            caption = [f"theta {theta:g}  phi {phi:g}"]
+            atomic_write_bytes(out / f"{name}_stack.png", png_bytes(u8(lit_srgb)))
+            if reference is not None:
+                rendered = reference.render((ph, pw), pitch, theta, phi)
+                rendered_srgb = linear_to_srgb(rendered)
+                mask = object_mask(lit, rendered)
+                de = np.asarray(delta_e_2000(lit_srgb, rendered_srgb), np.float32)
+                row.update(object_fraction=float(mask.mean()), **_stats(de[mask]))
+                heat = delta_e_image(de, mask)
+                cells.append([rendered_srgb, lit_srgb, heat])
+                mean = row["delta_e_mean"]
+                caption += ["mean dE00 " + ("n/a" if mean is None else f"{mean:.2f}"),
+                            "p95 dE00 " + ("n/a" if mean is None else f"{row['delta_e_p95']:.2f}")]
+                atomic_write_bytes(out / f"{name}_volume.png", png_bytes(u8(rendered_srgb)))
+                atomic_write_bytes(out / f"{name}_delta_e.png", png_bytes(u8(heat)))
+            else:
+                row["object_fraction"] = float(object_mask(lit).mean())
+                cells.append([lit_srgb])
+                caption.append("no source: stack only")
+            captions.append(caption)
+            rows.append(row)
+        labels = ["volume", "stack", f"dE00 0-{DELTA_E_FULL_SCALE:g}"] if reference else ["stack"]
+        sheet = preview.contact_sheet(cells, labels, captions, thumb_max=int(args.thumb or 256))
+        atomic_write_bytes(out / "contact_sheet.png", png_bytes(sheet))
+        report = {
+            "stack": str(folder.resolve()), "kind": "volume",
+            "source": None if volume is None else str(volume.path),
+            "source_note": note if reference is None else None,
+            "preview_px": [ph, pw], "preview_pitch_mm": pitch,
+            "lighting": "white backlight, transmittance per channel, medium's own loss ignored",
+            "object": "pixels where either image transmits less than 0.98 in some channel",
+            "views": [{k: nan_to_none(v) for k, v in r.items()} for r in rows],
+        }
+        atomic_write_text(out / "scores.json", json.dumps(report, indent=2, allow_nan=False) + "\n")
+    except OSError as exc:
+        print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
+        return 1
+    print(_table(rows, reference is not None))
+    print(f"wrote {len(views)} views, contact_sheet.png and scores.json to {out}")
+    return 0

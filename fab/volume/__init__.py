@@ -1,0 +1,1 @@
+"""Volumes to multilayer stacks (DESIGN section 6)."""
