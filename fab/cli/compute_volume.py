@@ -105,6 +105,7 @@ def _check_surface_options(args: argparse.Namespace) -> None:
 
 
 def _stack_for(volume, prepared, layers, options, args, theta: float, tile):
+    """The ``kind = "volume"`` Stack with its manifest (docs/volumes.md lists the fields)."""
     from fab.cli.compute import file_sha256
     from fab.stack import Stack
     from fab.volume.pipeline import describe

@@ -1,8 +1,8 @@
 """``multilayer preview DIR`` for volume stacks: the backlit stack beside a direct volume rendering.
 
 For every view it renders the stack as it looks on a white light box (the product of the
-layers' transmittances along each ray, :func:`fab.volume.render.backlit_view`), area-averaged to
-the preview size, and, when the source volume is at hand, casts the same rays through the source
+layers' transmittances along each ray, :func:`fab.volume.render.backlit_view`, composed from
+the layers area-averaged to twice the preview's resolution and then averaged to it), and, when the source volume is at hand, casts the same rays through the source
 with the stack's transfer function (:func:`fab.volume.render.direct_volume_render`) and scores
 the difference (CIEDE2000 on the pixels that absorb). It writes ``VIEW_stack.png``,
 ``VIEW_volume.png``, ``VIEW_delta_e.png``, ``contact_sheet.png`` and ``scores.json``, every file
@@ -14,6 +14,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -21,8 +22,28 @@ import numpy as np
 __all__ = ["run_volume", "DEFAULT_PREVIEW_PX", "delta_e_image"]
 
 DEFAULT_PREVIEW_PX = 384
+#: Views are composed at this many times the preview's resolution, then area-averaged to it.
+WORKING_FACTOR = 2
 #: Colour difference shown as full scale in the difference image.
 DELTA_E_FULL_SCALE = 6.0
+
+
+def _working_layers(stack, size: int) -> tuple[list[np.ndarray], float]:
+    """Each layer's transmittance, area-averaged to at most ``size`` pixels on the long side
+    (the stack's own size if smaller), and the pixel pitch of that grid.
+
+    Views are composed from these: the product of averaged layers differs from the average of
+    the products only by detail finer than a working pixel, which at twice the preview's
+    resolution is far below a voxel of any volume that fills a tile.
+    """
+    from fab.volume.encoding import rgba_to_transmittance
+    from fab.volume.render import box_downsample
+
+    h, w = stack.height_px, stack.width_px
+    factor = min(1.0, size / max(h, w))
+    wh, ww = max(1, int(round(h * factor))), max(1, int(round(w * factor)))
+    layers = [box_downsample(rgba_to_transmittance(image), wh, ww) for image in stack.images]
+    return layers, stack.pixel_pitch_mm * w / ww
 
 
 def delta_e_image(delta_e: np.ndarray, mask: np.ndarray) -> np.ndarray:
@@ -132,12 +153,15 @@ def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
     ph, pw = max(1, int(round(h / factor))), max(1, int(round(w / factor)))
     pitch = stack.pixel_pitch_mm * w / pw
     out = Path(args.out) if getattr(args, "out", None) else folder / "preview"
+    work, work_pitch = _working_layers(stack, WORKING_FACTOR * max(ph, pw))
     cells, captions, rows = [], [], []
+    started = time.perf_counter()
     try:
-        for theta, phi in views:
+        for n, (theta, phi) in enumerate(views):
             name = view_name(theta, phi)
-            lit = box_downsample(backlit_view(stack.images, stack.z_mm, stack.pixel_pitch_mm,
-                                              theta, phi), ph, pw)
+            print(f"\r  view {n + 1}/{len(views)} (theta {theta:g}, phi {phi:g})  "
+                  f"{time.perf_counter() - started:6.1f} s", end="", file=sys.stderr, flush=True)
+            lit = box_downsample(backlit_view(work, stack.z_mm, work_pitch, theta, phi), ph, pw)
             lit_srgb = linear_to_srgb(lit)
             row = {"view": name, "theta_deg": theta, "phi_deg": phi,
                    "mean_transmittance": float(lit.mean())}
@@ -162,6 +186,8 @@ def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
                 caption.append("no source: stack only")
             captions.append(caption)
             rows.append(row)
+        print(f"\r  {len(views)} views rendered in {time.perf_counter() - started:.1f} s"
+              + " " * 24, file=sys.stderr)
         labels = ["volume", "stack", f"dE00 0-{DELTA_E_FULL_SCALE:g}"] if reference else ["stack"]
         sheet = preview.contact_sheet(cells, labels, captions, thumb_max=int(args.thumb or 256))
         atomic_write_bytes(out / "contact_sheet.png", png_bytes(sheet))

@@ -30,7 +30,7 @@ from fab.volume.placement import (VolumePlacement, content_box, grid_axes_for_vi
 from fab.volume.resample import iter_projected_layers, layer_weights, pixel_weights
 
 __all__ = ["VolumeOptions", "PreparedVolume", "VolumeLayers", "prepare_volume",
-           "compute_volume_layers", "FILTER_DESCRIPTION"]
+           "compute_volume_layers", "describe", "FILTER_DESCRIPTION"]
 
 FILTER_DESCRIPTION = ("forward projection; in-plane: voxel tent (half-width one voxel) averaged "
                       "over each pixel; along z: voxel slab weighted by the layer tent "

@@ -97,7 +97,10 @@ def direct_volume_render(values: np.ndarray, stack_to_index: np.ndarray,
     stack_to_index : (4, 4) float
         Stack mm -> fractional source array index (voxel centres at integers).
     stack_to_source_mm : (3, 3) float
-        Linear part of stack mm -> source (world) mm, to measure path lengths in the source.
+        Maps a step along the ray in stack mm to the source path it stands for (its norm is the
+        path length the optical density is integrated over): the linear part of stack ->
+        world mm for the source's own geometry, or ``I / scale_z`` to render the placed volume
+        as a solid object whose straight-on line integrals are the source's.
     absorbance : callable
         ``(...,) values -> (..., 3)`` optical density per mm of source path (the transfer
         function applied after interpolation).
