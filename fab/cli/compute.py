@@ -38,6 +38,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     res = p.add_mutually_exclusive_group()
     res.add_argument("--resolution", type=int, help="pixels on the tile's long side (default 1024)")
     res.add_argument("--dpi", type=float, help="pixels per inch instead of --resolution")
+    res.add_argument("--printer", metavar="ID|TOML",
+                     help="print at this printer profile's resolution (e.g. dcs-directjet-1309: "
+                          "720 dpi) instead of --resolution")
     p.add_argument("--view", default="+z",
                    help="principal view: the side the viewer stands on (+z, -x, ...), or rotations "
                         "'RX,RY,RZ' in degrees, or '+x:RX,RY,RZ' (default +z)")
@@ -138,7 +141,14 @@ def write_stack_folder(stack, out: str) -> int:
 
 def run(args: argparse.Namespace) -> int:
     from fab.exchange.volumes import is_volume_path
+    from profiles import ProfileError, load_printer
 
+    if getattr(args, "printer", None):
+        try:
+            args.dpi = float(load_printer(args.printer).dpi)
+        except ProfileError as exc:
+            print(f"multilayer compute: error: {exc}", file=sys.stderr)
+            return 2
     if is_volume_path(args.mesh):
         from fab.cli import compute_volume
 

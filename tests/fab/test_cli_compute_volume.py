@@ -94,12 +94,14 @@ def test_a_volume_without_spacing_warns_and_still_computes(tmp_path, capsys):
     (["--no-graphcut"], ["--no-graphcut", "mesh"]),
     (["--layers", "0"], ["layers"]),
     (["--tile", "no-such-tile"], ["no-such-tile"]),
+    (["--printer", "no-such-printer"], ["no-such-printer"]),
 ])
 def test_bad_volume_input_is_a_clear_error_and_writes_nothing(tmp_path, capsys, extra, words):
     _blob_npz(tmp_path / "blob.npz")
     out = tmp_path / "stack"
-    code = main(["compute", str(tmp_path / "blob.npz"), "--out", str(out), "--resolution", "64",
-                 "--quiet", *extra])
+    size = [] if "--printer" in extra else ["--resolution", "64"]
+    code = main(["compute", str(tmp_path / "blob.npz"), "--out", str(out), "--quiet", *size,
+                 *extra])
     err = capsys.readouterr().err
     assert code == 2
     for word in words:
@@ -145,7 +147,8 @@ def test_mni_brain_on_17_acrylic_tiles_at_direct_jet_resolution_matches_its_rend
     dpi = load_printer("dcs-directjet-1309").dpi
     out = tmp_path / "brain"
     assert main(["compute", str(path), "--out", str(out), "--layers", "17", "--tile",
-                 "acrylic-100mm", "--dpi", str(dpi), "--transfer", "mri-brain", "--quiet"]) == 0
+                 "acrylic-100mm", "--printer", "dcs-directjet-1309", "--transfer", "mri-brain",
+                 "--quiet"]) == 0
     stack = read_stack(out)
     assert stack.n_layers == 17 and stack.kind == "volume"
     assert stack.width_px == stack.height_px == round(100 / 25.4 * dpi)
