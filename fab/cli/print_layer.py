@@ -43,12 +43,14 @@ def _load_layer(args, load_tile):
     """(rgba, pitch_mm, tile, label) from a stack folder or a PNG."""
     from PIL import Image
 
-    from drivers.jobs.tile_driver import check_stack_fits_tile
+    from drivers.jobs.tile_driver import check_stack_fits_tile, printer_for_stack
     from fab.exchange.stack_folder import read_stack
+    from profiles import load_printer
 
     source = Path(args.source)
     if source.is_dir():
         stack = read_stack(source)
+        printer_for_stack(load_printer(args.printer), stack)   # refuses volume stacks
         if not 0 <= args.layer < stack.n_layers:
             raise ValueError(f"{source}: --layer {args.layer} out of range (the stack has {stack.n_layers} layers)")
         tile = load_tile(args.tile or stack.tile.get("id", ""))

@@ -99,3 +99,10 @@ def test_dry_run_assembles_the_printed_tiles_backlit(tmp_path, capsys, volume_st
     assert seen.shape == expected.shape
     assert np.abs(seen - expected).mean() < 0.01
     assert expected.min() < 0.8                       # the stack does absorb
+
+
+def test_print_layer_refuses_a_volume_stack(capsys, volume_stack, tiny_profiles):
+    code = main(["print-layer", str(volume_stack), "--layer", "0", "--printer",
+                 str(tiny_profiles[0]), "--device", "sim://md5500"])
+    err = capsys.readouterr().err
+    assert code == 2 and "semi-transparent" in err
