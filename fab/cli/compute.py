@@ -1,9 +1,9 @@
 """``multilayer compute MODEL --out DIR``: a textured mesh or a volume to a stack folder.
 
 Volumes (DICOM, NIfTI, TIFF stacks, NumPy arrays) are handed to :mod:`fab.cli.compute_volume`.
-For meshes (DESIGN 3, 4) it loads the mesh, places it (view direction, uniform scale to the tile), runs the surface pipeline
-layer by layer with progress on stderr, writes the stack folder atomically and ends with a
-summary. Exit codes: 0 done; 2 bad input (mesh, tile profile, arguments), nothing written.
+For meshes (DESIGN 3, 4) it loads the mesh, places it (view direction, uniform scale to the
+tile), runs the surface pipeline layer by layer with progress on stderr, writes the stack
+folder atomically and ends with a summary. Exit codes: 0 done; 2 bad input (mesh, tile profile, arguments), nothing written.
 """
 
 from __future__ import annotations
@@ -165,11 +165,17 @@ def _run_surface(args: argparse.Namespace) -> int:
     from fab.stack import Stack
     from profiles import ProfileError, load_tile
 
+    from fab.cli.compute_volume import volume_options_given
+
     progress = Progress(args.quiet)
     started = time.perf_counter()
     args.layers = 9 if args.layers is None else args.layers
     args.tile = args.tile or "borosilicate-4in"
     try:
+        given = volume_options_given(args)
+        if given:
+            raise ValueError(f"{', '.join(given)}: volume options, not used for meshes "
+                             f"({args.mesh} is read as a mesh)")
         if args.layers < 1:
             raise ValueError(f"--layers must be at least 1, got {args.layers}")
         tile = load_tile(args.tile)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["add_arguments", "run", "default_transfer"]
+__all__ = ["add_arguments", "run", "default_transfer", "volume_options_given"]
 
 DEFAULT_LAYERS = 17
 DEFAULT_TILE = "acrylic-100mm"
@@ -25,6 +25,17 @@ DEFAULT_TILE = "acrylic-100mm"
 _SURFACE_ONLY = {"method": "mean-view", "no_graphcut": False, "no_shadow_correction": False,
                  "no_absorption": False, "compress_layers": 3, "default_colour": None,
                  "bake": "none"}
+
+
+#: Volume-only options and their defaults: given with a mesh they are an error, not ignored.
+_VOLUME_ONLY = {"transfer": None, "window": None, "density": None, "peak_od": 1.5,
+                "max_layer_od": 2.0, "depth": "fill", "no_crop": False, "spacing": None}
+
+
+def volume_options_given(args: argparse.Namespace) -> list[str]:
+    """The volume-only options set to something other than their default, as ``--names``."""
+    return ["--" + name.replace("_", "-") for name, default in _VOLUME_ONLY.items()
+            if getattr(args, name, default) != default]
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -72,13 +83,14 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--density", type=_density, metavar="OD_PER_MM",
                    help="ink optical density per mm of source at full absorbance, or 'auto' "
                         "(default: the transfer function's, else auto)")
-    g.add_argument("--peak-od", type=float, default=1.5, dest="peak_od",
+    g.add_argument("--peak-od", type=float, default=_VOLUME_ONLY["peak_od"], dest="peak_od",
                    help="with an automatic density: optical density of the darkest straight-on "
                         "ray (default 1.5, 3 %% of the light)")
-    g.add_argument("--max-layer-od", type=float, default=2.0, dest="max_layer_od",
+    g.add_argument("--max-layer-od", type=float, default=_VOLUME_ONLY["max_layer_od"],
+                   dest="max_layer_od",
                    help="most optical density one tile's ink can hold; layers are clipped to it "
                         "(default 2.0)")
-    g.add_argument("--depth", choices=["fill", "proportional"], default="fill",
+    g.add_argument("--depth", choices=["fill", "proportional"], default=_VOLUME_ONLY["depth"],
                    help="fill: the content fills the stack's depth (usually compressed); "
                         "proportional: one scale for all axes (default fill)")
     g.add_argument("--no-crop", action="store_true", dest="no_crop",

@@ -1,11 +1,12 @@
 """``multilayer preview DIR``: render a stack folder from several directions and judge it.
 
 Volume stacks (``kind = "volume"``) are rendered backlit beside a direct volume rendering of
-their source, by :mod:`fab.cli.preview_volume`. For surface stacks it reads the stack folder, renders the stack straight on and from oblique directions inside the
-viewing cone, and, when the source mesh is at hand, ray-casts the mesh along the same rays and
-scores cracks, ghosts and colour error (:mod:`fab.evaluate`). Writes one stack and one mesh PNG
-per view, ``contact_sheet.png`` and ``scores.json`` into ``DIR/preview/`` (or ``--out``), every
-file atomically, and prints a table of the figures.
+their source, by :mod:`fab.cli.preview_volume`. For surface stacks it reads the stack folder,
+renders the stack straight on and from oblique directions inside the viewing cone, and, when
+the source mesh is at hand, ray-casts the mesh along the same rays and scores cracks, ghosts
+and colour error (:mod:`fab.evaluate`). Writes one stack and one mesh PNG per view,
+``contact_sheet.png`` and ``scores.json`` into ``DIR/preview/`` (or ``--out``), every file
+atomically, and prints a table of the figures.
 
 Exit codes: 0 done; 1 the preview could not be written; 2 the stack folder cannot be read or the
 arguments are wrong.

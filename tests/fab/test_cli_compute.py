@@ -122,3 +122,11 @@ def test_compute_reads_a_gltf_scene_graph(tmp_path):
     assert main(["compute", str(truck), "--out", str(out), "--layers", "4", "--resolution", "96",
                  "--view", "+x", "--quiet"]) == 0
     assert np.stack(read_stack(out).images)[..., 3].any()
+
+
+def test_volume_options_with_a_mesh_are_an_error(tmp_path, capsys, spot_path):
+    code = main(["compute", str(spot_path), "--out", str(tmp_path / "o"), "--transfer", "grey",
+                 "--depth", "proportional", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 2 and "--transfer, --depth" in err and "volume options" in err
+    assert not (tmp_path / "o").exists()
