@@ -70,7 +70,7 @@ def bench(args, dpi: float | None, resolution: int | None) -> list[str]:
     t0, t1, volume = timed(lambda: load_volume(args.volume), args.repeat)
     rows.append((f"load ({volume.format}, {'x'.join(map(str, volume.shape))} voxels)", t0, t1))
     transfer = load_transfer(args.transfer)
-    rotation = parse_view(args.view)
+    rotation = parse_view(args.view, up="z")
     t0, t1, prepared = timed(lambda: prepare_volume(volume.data, volume.index_to_world, transfer,
                                                     rotation, tile, options), args.repeat)
     rows.append(("classify (transfer function), crop, place", t0, t1))

@@ -6,7 +6,8 @@ into the stack, millimetres, origin at the outer corner of pixel (0, 0) of the f
 A view specification names the side of the model the viewer stands on:
 
 * ``"+z"``, ``"-x"``, ... : the viewer looks at the model from that axis (``+z``: from the
-  model's +z side, towards -z). The model's up (+y, or +z when looking along y) is up on the tiles.
+  model's +z side, towards -z). The model's up (+y, or +z when looking along y) is up on the
+  tiles; volumes use ``up="z"`` (+z, or +y when looking along z).
 * ``"RX,RY,RZ"`` : rotations in degrees about the model's x, then y, then z axes, applied to the
   model before viewing it from +z (``"0,0,0"`` is the same as ``"+z"``).
 * ``"+x:RX,RY,RZ"`` : an axis view followed by those rotations.
@@ -39,13 +40,20 @@ def _rotation_xyz(degrees: tuple[float, float, float]) -> np.ndarray:
     return mz @ my @ mx  # x first, then y, then z (about fixed model axes)
 
 
-def _axis_frame(axis_spec: str) -> np.ndarray:
+#: Which model axis is up on the tile: meshes are y-up (z when looking along y); medical
+#: volumes in RAS are z-up, superior (y, anterior, when looking along z).
+UP_AXES = {"y": (1, 2), "z": (2, 1)}
+
+
+def _axis_frame(axis_spec: str, up_axis: str = "y") -> np.ndarray:
     """Rotation taking model coordinates to the stack frame for a viewer on ``axis_spec``."""
     sign = -1.0 if axis_spec[0] == "-" else 1.0
     axis = _AXES[axis_spec[-1]]
     toward_viewer = np.zeros(3)
     toward_viewer[axis] = sign
-    up = np.array([0.0, 0.0, 1.0]) if axis == 1 else np.array([0.0, 1.0, 0.0])
+    usual, along_it = UP_AXES[up_axis]
+    up = np.zeros(3)
+    up[along_it if axis == usual else usual] = 1.0
     ez = -toward_viewer                       # into the stack
     ey = -(up - up.dot(toward_viewer) * toward_viewer)  # image rows run down
     ey /= np.linalg.norm(ey)
@@ -53,8 +61,12 @@ def _axis_frame(axis_spec: str) -> np.ndarray:
     return np.stack([ex, ey, ez])              # rows: stack axes in model coordinates
 
 
-def parse_view(spec: str) -> np.ndarray:
+def parse_view(spec: str, up: str = "y") -> np.ndarray:
     """Rotation (3, 3) from model coordinates to the (unscaled) stack frame.
+
+    ``up`` is the model axis shown up on the tile for axis views: ``"y"`` (meshes; ``z`` when
+    the viewer looks along y) or ``"z"`` (volumes in RAS: superior; anterior when the viewer
+    looks along z).
 
     Raises
     ------
@@ -82,7 +94,7 @@ def parse_view(spec: str) -> np.ndarray:
         if len(angles) != 3 or not all(math.isfinite(a) for a in angles):
             raise ViewSpecError(f"--view {spec!r}: rotations must be three numbers in degrees, e.g. 30,0,-15")
         rotation = _rotation_xyz(angles)
-    return _axis_frame(axis_part) @ rotation
+    return _axis_frame(axis_part, up) @ rotation
 
 
 @dataclass(frozen=True)

@@ -161,7 +161,7 @@ def run(args: argparse.Namespace) -> int:
             resolution_px=args.resolution, dpi=args.dpi, depth=args.depth,
             crop=not args.no_crop, peak_od=args.peak_od, max_layer_od=args.max_layer_od)
         tile = load_tile(args.tile or DEFAULT_TILE)
-        rotation = parse_view(args.view)
+        rotation = parse_view(args.view, up="z")
         theta = tile.critical_angle_deg if args.theta_max is None else float(args.theta_max)
         if not 0 < theta < 90:
             raise ValueError(f"--theta-max must be between 0 and 90 degrees, got {theta}")

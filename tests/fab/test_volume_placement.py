@@ -101,3 +101,16 @@ def test_content_box_is_the_bounding_box_plus_margin():
     mask[5, 5, 9] = True
     assert content_box(mask) == ((2, 7), (3, 8), (1, 11))
     assert content_box(np.zeros((3, 4, 5), bool)) == ((0, 3), (0, 4), (0, 5))
+
+
+def test_volumes_seen_from_the_side_have_superior_up_and_anterior_to_the_right():
+    """A viewer on the subject's right (+x in RAS), facing the left: superior is up on the tile
+    (rows run towards inferior) and anterior is to the viewer's right (columns)."""
+    rotation = parse_view("+x", up="z")
+    np.testing.assert_allclose(rotation @ [0, 0, 1.0], [0, -1, 0], atol=1e-12)   # superior: up
+    np.testing.assert_allclose(rotation @ [0, 1.0, 0], [1, 0, 0], atol=1e-12)    # anterior: right
+    np.testing.assert_allclose(rotation @ [1.0, 0, 0], [0, 0, -1], atol=1e-12)   # right: near
+    # looking down from superior, anterior is up as in radiological axial images
+    np.testing.assert_allclose(parse_view("+z", up="z") @ [0, 1.0, 0], [0, -1, 0], atol=1e-12)
+    # meshes keep y up
+    np.testing.assert_allclose(parse_view("+x") @ [0, 1.0, 0], [0, -1, 0], atol=1e-12)
