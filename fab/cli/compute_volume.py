@@ -10,6 +10,7 @@ written; 1 the folder could not be written.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from pathlib import Path
@@ -58,9 +59,9 @@ def _window(text: str) -> tuple[float, float]:
     return level, width
 
 
-def _density(text: str) -> float | None:
+def _density(text: str) -> float | str:
     if text.strip().lower() == "auto":
-        return None
+        return "auto"
     try:
         value = float(text)
     except ValueError:
@@ -171,7 +172,9 @@ def run(args: argparse.Namespace) -> int:
         transfer = load_transfer(args.transfer or default_transfer(volume))
         if args.window is not None:
             transfer = transfer.with_window(*args.window)
-        if args.density is not None:
+        if args.density == "auto":           # even when the transfer function fixes one
+            transfer = dataclasses.replace(transfer, density_od_per_mm=None)
+        elif args.density is not None:
             transfer = transfer.with_density(args.density)
         for warning in volume.warnings:
             progress.warn(warning)

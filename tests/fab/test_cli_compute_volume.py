@@ -225,3 +225,22 @@ def test_preview_without_the_source_renders_the_stack_alone(tmp_path, capsys):
     report = json.loads((out / "preview" / "scores.json").read_text())
     assert report["source"] is None and "delta_e_mean" not in report["views"][0]
     assert main(["preview", str(out), "--source", str(tmp_path / "missing.npz")]) == 2
+
+
+def test_density_from_a_transfer_file_and_auto_overriding_it(tmp_path, capsys):
+    values, affine = _blob_npz(tmp_path / "blob.npz")
+    ramp = tmp_path / "ramp.toml"
+    ramp.write_text('schema = 1\nname = "fixed"\nunits = "value"\n[window]\nlevel = 0.5\n'
+                    'width = 1.0\n[ink]\ndensity_od_per_mm = 0.05\n'
+                    'ramp = [[0.0, 0.0, 0.0, 0.0], [1.0, 1.0, 1.0, 1.0]]\n')
+    for extra, expect in (([], 0.05), (["--density", "auto"], None), (["--density", "0.2"], 0.2)):
+        out = tmp_path / f"s{len(extra)}{extra[-1] if extra else ''}"
+        assert main(["compute", str(tmp_path / "blob.npz"), "--out", str(out), "--layers", "3",
+                     "--resolution", "64", "--transfer", str(ramp), "--quiet", *extra]) == 0
+        stack = read_stack(out)
+        density = stack.steps["volume"]["transfer"]["density_od_per_mm"]
+        if expect is None:      # automatic: the darkest column reaches the default peak OD 1.5
+            assert density != pytest.approx(0.05)
+            assert stack.extra["peak_column_od"] == pytest.approx(1.5, rel=1e-3)
+        else:
+            assert density == pytest.approx(expect)
