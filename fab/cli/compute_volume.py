@@ -178,6 +178,11 @@ def run(args: argparse.Namespace) -> int:
             transfer = transfer.with_density(args.density)
         for warning in volume.warnings:
             progress.warn(warning)
+        if transfer.units != volume.units:
+            names = {"HU": "Hounsfield units", "value": "arbitrary units"}
+            progress.warn(f"transfer function {transfer.name} has its window in "
+                          f"{names.get(transfer.units, transfer.units)} but {args.mesh} is in "
+                          f"{names.get(volume.units, volume.units)}: check --window")
         prepared = prepare_volume(volume.data, volume.index_to_world, transfer, rotation, tile,
                                   options)
     except (ProfileError, ViewSpecError, VolumeLoadError, TransferError, ValueError) as exc:

@@ -244,3 +244,13 @@ def test_density_from_a_transfer_file_and_auto_overriding_it(tmp_path, capsys):
             assert stack.extra["peak_column_od"] == pytest.approx(1.5, rel=1e-3)
         else:
             assert density == pytest.approx(expect)
+
+
+def test_a_hounsfield_preset_on_an_mr_volume_warns(tmp_path, capsys):
+    from testdata import ROOT
+
+    assert main(["compute", str(ROOT / "examples" / "emri" / "emri_small.dcm"), "--out",
+                 str(tmp_path / "s"), "--transfer", "ct-bone", "--resolution", "64",
+                 "--quiet"]) in (0, 2)
+    err = capsys.readouterr().err
+    assert "ct-bone has its window in Hounsfield units" in err and "arbitrary units" in err
