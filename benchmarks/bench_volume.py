@@ -32,7 +32,8 @@ from fab.placement import parse_view
 from fab.stack import Stack
 from fab.volume.encoding import optical_density_to_rgba
 from fab.volume.pipeline import VolumeOptions, compute_volume_layers, prepare_volume
-from fab.volume.render import backlit_view, box_downsample, direct_volume_render, object_mask
+from fab.area_resample import area_resize
+from fab.volume.render import backlit_view, direct_volume_render, object_mask
 from fab.volume.resample import (iter_projected_layers, layer_weights, pixel_weights,
                                  tent_box_integral)
 from fab.volume.transfer import load_transfer
@@ -109,7 +110,7 @@ def bench(args, dpi: float | None, resolution: int | None) -> list[str]:
     rows.append((f"write the stack folder ({size_mb:.0f} MB of PNG)", t0, t1))
     preview = 384
     pitch = p.pixel_pitch_mm * p.width_px / preview
-    t0, t1, lit = timed(lambda: box_downsample(
+    t0, t1, lit = timed(lambda: area_resize(
         backlit_view(layers.images, p.z_mm, p.pixel_pitch_mm, 0.0, 0.0), preview, preview), 1)
     rows.append((f"preview: backlit view straight on (full size, averaged to {preview} px)", t0, t1))
     index_to_stack = p.index_to_stack()

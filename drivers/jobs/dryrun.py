@@ -16,6 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from drivers.alps.film import WHITE_INKS, render_reflected
+from fab.area_resample import area_resize
 from fab.colour import linear_to_srgb, srgb_to_linear, to_uint8
 from fab.evaluate import composite_stack
 from fab.exchange.atomic import atomic_write_bytes
@@ -27,35 +28,6 @@ __all__ = ["printed_layer_rgba", "resample_printed", "write_dry_run_pictures",
 #: Larger side of an assembled view's thumbnail on the sheet, and of a tile's, pixels.
 THUMB_MAX = 256
 TILE_THUMB_MAX = 128
-
-
-def _area_weights(n: int, n_out: int):
-    """(n_out, n) sparse: the fraction of output cell o covered by input sample i, for ``n``
-    samples of width 1 spread evenly over ``n_out`` cells (each row sums to 1)."""
-    from scipy import sparse
-
-    f = n / n_out                                    # samples per cell
-    i = np.arange(n)
-    first = np.floor(i / f).astype(np.int64)
-    span = int(np.ceil(1.0 / f)) + 1
-    cells = first[:, None] + np.arange(span)[None, :]
-    overlap = (np.minimum(i[:, None] + 1.0, (cells + 1) * f)
-               - np.maximum(i[:, None].astype(float), cells * f)) / f
-    keep = (cells < n_out) & (overlap > 0)
-    rows = np.broadcast_to(i[:, None], cells.shape)
-    return sparse.csr_matrix((overlap[keep], (cells[keep], rows[keep])), shape=(n_out, n))
-
-
-def _area_resample(x: np.ndarray, n_out: int, axis: int) -> np.ndarray:
-    """Mean of a piecewise-constant signal over ``n_out`` equal cells along ``axis``.
-
-    Exact for a signal constant on each sample, whatever the (non-integer) samples-per-cell
-    factor: each cell is the overlap-weighted mean of the samples it covers (a sparse product).
-    """
-    x = np.moveaxis(np.asarray(x, np.float32), axis, 0)
-    n = x.shape[0]
-    out = _area_weights(n, int(n_out)) @ x.reshape(n, -1)
-    return np.moveaxis(np.asarray(out, np.float32).reshape((int(n_out),) + x.shape[1:]), 0, axis)
 
 
 def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
@@ -117,7 +89,7 @@ def resample_printed(rgb: np.ndarray, coverage: np.ndarray, shape: tuple[int, in
     cover = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
     lin = srgb_to_linear(np.asarray(rgb, dtype=np.float32))
     premul = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
-    premul = _area_resample(_area_resample(premul, h, 0), w, 1)
+    premul = area_resize(premul, h, w)
     alpha = np.clip(premul[..., 3], 0.0, 1.0)
     alpha[alpha < 1e-9] = 0.0
     out = np.zeros((h, w, 4), np.float32)

@@ -33,10 +33,15 @@ _VOLUME_ONLY = {"transfer": None, "window": None, "density": None, "peak_od": 1.
                 "max_layer_od": 2.0, "depth": "fill", "no_crop": False, "spacing": None}
 
 
+def _given(args: argparse.Namespace, defaults: dict) -> list[str]:
+    """The options of ``defaults`` set to something else, as ``--names``."""
+    return ["--" + name.replace("_", "-") for name, default in defaults.items()
+            if getattr(args, name, default) != default]
+
+
 def volume_options_given(args: argparse.Namespace) -> list[str]:
     """The volume-only options set to something other than their default, as ``--names``."""
-    return ["--" + name.replace("_", "-") for name, default in _VOLUME_ONLY.items()
-            if getattr(args, name, default) != default]
+    return _given(args, _VOLUME_ONLY)
 
 
 def _triple(text: str) -> tuple[float, float, float]:
@@ -110,11 +115,9 @@ def default_transfer(volume) -> str:
 
 
 def _check_surface_options(args: argparse.Namespace) -> None:
-    given = [name for name, default in _SURFACE_ONLY.items()
-             if getattr(args, name, default) != default]
+    given = _given(args, _SURFACE_ONLY)
     if given:
-        names = ", ".join("--" + n.replace("_", "-") for n in given)
-        raise ValueError(f"{names}: mesh options, not used for volumes")
+        raise ValueError(f"{', '.join(given)}: mesh options, not used for volumes")
 
 
 def _stack_for(volume, prepared, layers, options, args, theta: float, tile):

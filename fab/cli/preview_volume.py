@@ -37,12 +37,12 @@ def _working_layers(stack, size: int) -> tuple[list[np.ndarray], float]:
     resolution is far below a voxel of any volume that fills a tile.
     """
     from fab.volume.encoding import rgba_to_transmittance
-    from fab.volume.render import box_downsample
+    from fab.area_resample import area_resize
 
     h, w = stack.height_px, stack.width_px
     factor = min(1.0, size / max(h, w))
     wh, ww = max(1, int(round(h * factor))), max(1, int(round(w * factor)))
-    layers = [box_downsample(rgba_to_transmittance(image), wh, ww) for image in stack.images]
+    layers = [area_resize(rgba_to_transmittance(image), wh, ww) for image in stack.images]
     return layers, stack.pixel_pitch_mm * w / ww
 
 
@@ -133,7 +133,8 @@ def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
     from fab.cli.preview import nan_to_none, png_bytes, u8, view_name
     from fab.colour import delta_e_2000, linear_to_srgb
     from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
-    from fab.volume.render import backlit_view, box_downsample, object_mask
+    from fab.area_resample import area_resize
+    from fab.volume.render import backlit_view, object_mask
 
     volume, note = _source_volume(stack, folder, getattr(args, "mesh", None))
     if getattr(args, "mesh", None) and volume is None:
@@ -161,7 +162,7 @@ def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
             name = view_name(theta, phi)
             print(f"\r  view {n + 1}/{len(views)} (theta {theta:g}, phi {phi:g})  "
                   f"{time.perf_counter() - started:6.1f} s", end="", file=sys.stderr, flush=True)
-            lit = box_downsample(backlit_view(work, stack.z_mm, work_pitch, theta, phi), ph, pw)
+            lit = area_resize(backlit_view(work, stack.z_mm, work_pitch, theta, phi), ph, pw)
             lit_srgb = linear_to_srgb(lit)
             row = {"view": name, "theta_deg": theta, "phi_deg": phi,
                    "mean_transmittance": float(lit.mean())}

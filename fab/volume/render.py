@@ -25,7 +25,7 @@ from scipy import ndimage
 from fab.evaluate import layer_offsets, overlap_slices
 from fab.volume.encoding import rgba_to_transmittance
 
-__all__ = ["backlit_view", "box_downsample", "direct_volume_render", "object_mask"]
+__all__ = ["backlit_view", "direct_volume_render", "object_mask"]
 
 
 def backlit_view(layers: Sequence[np.ndarray], z_mm, pitch_mm: float, theta_deg: float,
@@ -66,20 +66,6 @@ def backlit_view(layers: Sequence[np.ndarray], z_mm, pitch_mm: float, theta_deg:
             t = np.power(t, np.float32(exponent))
         out[rows[0], cols[0]] *= t
     return out
-
-
-def box_downsample(image: np.ndarray, height: int, width: int) -> np.ndarray:
-    """Area-average an (H, W, C) float image to (height, width, C) (exact box weights, any
-    factor), float32."""
-    from PIL import Image
-
-    image = np.asarray(image, np.float32)
-    if image.shape[:2] == (height, width):
-        return image.copy()
-    planes = [np.asarray(Image.fromarray(np.ascontiguousarray(image[..., c]), mode="F")
-                         .resize((width, height), Image.Resampling.BOX), np.float32)
-              for c in range(image.shape[2])]
-    return np.stack(planes, axis=-1)
 
 
 def direct_volume_render(values: np.ndarray, stack_to_index: np.ndarray,

@@ -89,7 +89,7 @@ def pixel_weights(centres_mm: np.ndarray, spacing_mm: float, n_pixels: int,
     weight = tent_box_integral(centres[:, None], h, pix * p, (pix + 1) * p) / p
     keep = (pix >= 0) & (pix < n_pixels) & (pix <= last[:, None]) & (weight > 0.0)
     cols = np.broadcast_to(np.arange(centres.size)[:, None], pix.shape)
-    return sparse.csr_matrix((weight[keep], (pix[keep], cols[keep])),
+    return sparse.csr_matrix((weight[keep].astype(np.float32), (pix[keep], cols[keep])),
                              shape=(int(n_pixels), centres.size))
 
 

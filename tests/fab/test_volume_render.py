@@ -11,7 +11,7 @@ import pytest
 from fab.placement import parse_view
 from fab.volume.encoding import rgba_to_transmittance, transmittance_to_rgba
 from fab.volume.pipeline import VolumeOptions, compute_volume_layers, prepare_volume
-from fab.volume.render import backlit_view, box_downsample, direct_volume_render
+from fab.volume.render import backlit_view, direct_volume_render
 from fab.volume.transfer import load_transfer
 
 TILE = SimpleNamespace(width_mm=40.0, height_mm=40.0, margin_mm=2.0, layer_spacing_mm=3.0)
@@ -110,10 +110,6 @@ def test_the_backlit_stack_straight_on_matches_the_rendering_of_its_source():
     assert abs(od_lit.mean() - od_ref.mean()) < 0.01 * od_ref.mean() + 0.002
 
 
-def test_box_downsample_averages_areas():
-    image = np.arange(36, dtype=np.float32).reshape(6, 6, 1).repeat(3, axis=2)
-    small = box_downsample(image, 2, 3)
-    np.testing.assert_allclose(small[..., 0], image[..., 0].reshape(2, 3, 3, 2).mean(axis=(1, 3)),
-                               rtol=1e-6)
+def test_backlit_view_needs_a_depth_per_layer():
     with pytest.raises(ValueError):
         backlit_view([np.zeros((2, 2, 4), np.uint8)], [0.0, 1.0], 0.1, 0.0, 0.0)
