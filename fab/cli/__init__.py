@@ -5,7 +5,28 @@ from __future__ import annotations
 import argparse
 import sys
 
-__all__ = ["main", "build_parser"]
+__all__ = ["main", "build_parser", "join_dash_values"]
+
+#: Options whose value may begin with '-' (``--view -x``), which argparse would otherwise read as
+#: an option of its own.
+DASH_VALUE_OPTIONS = ("--view",)
+
+
+def join_dash_values(argv: list[str]) -> list[str]:
+    """``["--view", "-x"]`` -> ``["--view=-x"]`` for the options in :data:`DASH_VALUE_OPTIONS`,
+    so that a view written as the README writes it is taken as the option's value."""
+    out: list[str] = []
+    i = 0
+    while i < len(argv):
+        item = argv[i]
+        if item in DASH_VALUE_OPTIONS and i + 1 < len(argv) and argv[i + 1].startswith("-") \
+                and not argv[i + 1].startswith("--"):
+            out.append(f"{item}={argv[i + 1]}")
+            i += 2
+            continue
+        out.append(item)
+        i += 1
+    return out
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -28,7 +49,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
-    args = parser.parse_args(argv)
+    args = parser.parse_args(join_dash_values(list(sys.argv[1:] if argv is None else argv)))
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return 2

@@ -130,3 +130,12 @@ def test_volume_options_with_a_mesh_are_an_error(tmp_path, capsys, spot_path):
     err = capsys.readouterr().err
     assert code == 2 and "--transfer, --depth" in err and "volume options" in err
     assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("view", ["-x", "-z"])
+def test_a_view_written_with_a_leading_dash_is_the_view(tmp_path, spot_path, view):
+    """``--view -x`` as the README writes it (argparse alone reads -x as an option)."""
+    out = tmp_path / "spot"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "3", "--resolution", "48",
+                 "--view", view, "--quiet"]) == 0
+    assert json.loads((out / "stack.json").read_text())["steps"]["view"] == view

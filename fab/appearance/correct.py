@@ -1,0 +1,149 @@
+"""Colour corrections on the appearance model: the printed colour that makes every layer look
+like the model, through the medium and in the shadow of the layers in front.
+
+By the model of :mod:`fab.appearance.look`, printed colour K on layer k, seen at the design angle
+``theta_d``, looks like ``K E_k t_k + a_k`` with E_k the lit fraction, ``t_k = exp(-sigma d_k /
+cos theta_d)`` and ``a_k = A (1 - exp(-beta d_k / cos theta_d))``. So layer k can show the box
+``[a_k, a_k + E_k t_k]`` per channel. Every layer is aimed at one *target* look::
+
+    T = a_ref + g * albedo,     g = shadow_level * t_ref
+
+the albedo compressed into what a pixel ``reference_layers`` spacings deep, lit at
+``shadow_level``, can show. A uniform gain and offset of the whole object is what the eye forgives
+(adapted CIEDE2000, DESIGN 4.8); differences between parts are what it does not. Printing
+``K = (T - a_k) / (E_k t_k)`` then makes every pixel with enough light and depth to spare look the
+same as any other of the same albedo. A target a pixel cannot reach (too deep, or in too much
+shadow) is brought into its box in Oklab (:func:`fab.appearance.gamut.map_into_box`): hue and
+lightness are kept, chroma goes first, and only then lightness.
+
+``shadow_level`` is the dimming: 1 keeps the full brightness of the front layer and leaves
+shadowed white as grey; lower values dim the whole object so that white in that much shadow still
+looks like the lit white. ``reference_layers`` plays the same part for the medium (the paper's
+compression into the fourth layer is 3). The defaults were chosen by measurement
+(``docs/quality.md``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from fab.absorption import AirlightModel
+from fab.appearance.gamut import map_into_box
+from fab.appearance.lit import LitFraction
+
+__all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look"]
+
+#: Smallest light-times-transmittance a print is solved for; below it a pixel shows only airlight.
+_MIN_REACH = 1e-4
+
+
+@dataclass(frozen=True)
+class LookCorrection:
+    """Parameters of the look correction (see the module docstring).
+
+    Attributes
+    ----------
+    shadow_level : float in (0, 1]
+        Lit fraction down to which white is still shown as white (the whole object is dimmed to
+        that level).
+    reference_layers : float >= 0
+        Depth, in layer spacings, whose visible range the target is compressed into.
+    design_theta_deg : float in [0, 90)
+        View angle inside the medium the depth compensation is made for.
+    shadows : bool
+        Compensate the lit fraction (False: treat every pixel as fully lit).
+    medium : bool
+        Compensate the medium (False: no attenuation, no airlight).
+    """
+
+    shadow_level: float = 0.6
+    reference_layers: float = 3.0
+    design_theta_deg: float = 20.0
+    shadows: bool = True
+    medium: bool = True
+
+    def __post_init__(self):
+        if not 0.0 < self.shadow_level <= 1.0:
+            raise ValueError(f"shadow level must be in (0, 1], got {self.shadow_level}")
+        if not self.reference_layers >= 0.0:
+            raise ValueError(f"reference layers must be >= 0, got {self.reference_layers}")
+        if not 0.0 <= self.design_theta_deg < 90.0:
+            raise ValueError(f"design angle must be in [0, 90) degrees, got {self.design_theta_deg}")
+
+    def describe(self) -> dict:
+        """JSON-able record for ``stack.json``."""
+        return asdict(self)
+
+
+def _medium(model: AirlightModel | None, depth_mm: float, theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    if model is None:
+        return np.ones(3), np.zeros(3)
+    path = float(depth_mm) / math.cos(math.radians(theta_deg))
+    return (np.exp(-np.asarray(model.sigma_per_mm, np.float64) * path),
+            np.asarray(model.A, np.float64) * (1.0 - np.exp(-np.asarray(model.beta_per_mm, np.float64) * path)))
+
+
+def layer_box(lit: np.ndarray, depth_mm: float, model: AirlightModel | None,
+              theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
+    """(lo, reach): printing K on a pixel with lit fraction ``lit`` at ``depth_mm`` looks like
+    ``lo + K * reach``; lo (3,), reach (..., 3)."""
+    transmit, air = _medium(model, depth_mm, theta_deg)
+    return air, np.asarray(lit, np.float64)[..., None] * transmit
+
+
+def target_look(albedo: np.ndarray, spacing_mm: float, model: AirlightModel | None,
+                params: LookCorrection) -> np.ndarray:
+    """The look every layer is aimed at: ``a_ref + g * albedo`` (linear RGB, same shape)."""
+    medium = model if params.medium else None
+    transmit, air = _medium(medium, params.reference_layers * float(spacing_mm), params.design_theta_deg)
+    level = params.shadow_level if params.shadows else 1.0
+    return (air + level * transmit * np.asarray(albedo, np.float64)).astype(np.float32)
+
+
+def correct_for_look(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm,
+                     model: AirlightModel | None, params: LookCorrection = LookCorrection()) -> np.ndarray:
+    """Printed colours that make the stack look like its albedo (see the module docstring).
+
+    Parameters
+    ----------
+    albedo : (L, H, W, 3) float
+        Wanted colour per layer, linear RGB in [0, 1].
+    alpha : (L, H, W) float
+        Ink coverage; only covered pixels are corrected (the others keep the albedo).
+    lit : LitFraction or None
+        Lit fraction of the layers (None, or ``params.shadows`` off: fully lit).
+    z_mm : (L,) float
+        Layer depths, mm.
+    model : AirlightModel or None
+        The medium (None, or ``params.medium`` off: clear).
+    params : LookCorrection
+
+    Returns
+    -------
+    (L, H, W, 3) float32
+        Linear RGB to print, in [0, 1].
+    """
+    albedo = np.asarray(albedo, np.float32)
+    alpha = np.asarray(alpha)
+    z = np.asarray(z_mm, np.float64)
+    L = alpha.shape[0]
+    spacing = float(np.mean(np.diff(z))) if L > 1 else 0.0
+    medium = model if params.medium else None
+    out = np.array(albedo, np.float32, copy=True)
+    for k in range(L):
+        inked = alpha[k] > 0
+        if not inked.any():
+            continue
+        if lit is not None and params.shadows:
+            e = lit.layer(k)[inked]
+        else:
+            e = np.ones(int(inked.sum()), np.float32)
+        lo, reach = layer_box(e, z[k] - z[0], medium, params.design_theta_deg)
+        wanted = target_look(albedo[k][inked], spacing, medium, params)
+        shown = map_into_box(wanted, lo, lo + reach)
+        K = (shown - lo) / np.maximum(reach, _MIN_REACH)
+        out[k][inked] = np.clip(K, 0.0, 1.0)
+    return out
