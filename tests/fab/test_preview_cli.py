@@ -69,10 +69,10 @@ def test_preview_without_mesh(tmp_path, capsys):
     assert "stack only" in captured.err
     assert "view_t30_p090" in captured.out
     with Image.open(out_dir / "contact_sheet.png") as im:
-        assert (im.height, im.width) == expected_sheet(9, 1)
+        assert (im.height, im.width) == expected_sheet(9, 2)  # look, printed
     scores = json.loads((out_dir / "scores.json").read_text())
     assert scores["mesh"] is None and len(scores["views"]) == 9
-    straight = np.asarray(Image.open(out_dir / "view_t00_p000_stack.png"))
+    straight = np.asarray(Image.open(out_dir / "view_t00_p000_printed.png"))
     assert tuple(straight[20, 30, :3]) == COLOUR
     assert straight[0, 0, 0] != COLOUR[0]  # background shows where the stack is clear
     front_cover = (20 * 30) / (H * W)
@@ -84,11 +84,11 @@ def test_preview_views_and_out_options(tmp_path):
     folder = write_stack(make_stack(), tmp_path / "stk")
     out = tmp_path / "pngs"
     assert run_cli([str(folder), "--views", "30,0;10,270", "--out", str(out)]) == 0
-    assert (out / "view_t30_p000_stack.png").is_file()
-    assert (out / "view_t10_p270_stack.png").is_file()
+    for name in ("view_t30_p000_look.png", "view_t30_p000_printed.png", "view_t10_p270_look.png"):
+        assert (out / name).is_file()
     assert not (folder / "preview").exists()
     with Image.open(out / "contact_sheet.png") as im:
-        assert (im.height, im.width) == expected_sheet(2, 1)
+        assert (im.height, im.width) == expected_sheet(2, 2)
 
 
 def test_contact_sheet_downscales_large_stacks():
@@ -133,11 +133,92 @@ def test_preview_with_mesh(tmp_path, capsys):
     assert run_cli([str(folder)]) == 0
     out_dir = folder / "preview"
     with Image.open(out_dir / "contact_sheet.png") as im:
-        assert (im.height, im.width) == expected_sheet(9, 3)
+        assert (im.height, im.width) == expected_sheet(9, 4)  # mesh, look, printed, defects
     assert (out_dir / "view_t40_p180_mesh.png").is_file()
     scores = json.loads((out_dir / "scores.json").read_text())
     assert scores["mesh"].endswith("quad.obj")
     for view in scores["views"]:
         assert view["object_px"] > 0
         assert view["cracks"] == 0 and view["ghosts"] == 0
-    assert "dE" in capsys.readouterr().out
+        assert view["look"]["pixels"] > 0 and view["look"]["adapted_mean"] is not None
+    # one flat front layer through clear air (no airlight in this tile record): the look is the
+    # printed colour lit by the whole cone, so adapting changes nothing and both match the mesh
+    straight = scores["views"][0]
+    assert straight["look"]["raw_mean"] == pytest.approx(straight["delta_e_mean"], abs=0.05)
+    assert "adapted" in capsys.readouterr().out
+
+
+AIRLIGHT = {"A": [0.5, 0.4, 0.3], "sigma_per_mm": [0.05, 0.05, 0.05], "beta_per_mm": [0.04, 0.05, 0.06]}
+
+
+def _lin(srgb8):
+    from fab.colour import srgb_to_linear
+
+    return srgb_to_linear(np.asarray(srgb8, np.float32) / 255.0)
+
+
+def test_the_look_is_the_stack_seen_through_its_medium(tmp_path):
+    """Front layer: its own colour (nothing in front of it). Elsewhere: the background through
+    the whole stack (4 layers 1 mm apart: 4 mm) plus the airlight, times the room light."""
+    from fab.colour import linear_to_srgb
+
+    stack = make_stack(source_file="missing.obj")
+    stack.tile = {"id": "test", "airlight": AIRLIGHT, "refractive_index": 1.5}
+    folder = write_stack(stack, tmp_path / "stk")
+    assert run_cli([str(folder), "--views", "0,0", "--background", "white", "--light", "0.5"]) == 0
+    look = np.asarray(Image.open(folder / "preview" / "view_t00_p000_look.png")).astype(float)
+    A, s, b = (np.array(AIRLIGHT[k]) for k in ("A", "sigma_per_mm", "beta_per_mm"))
+    behind = 0.5 * (1.0 * np.exp(-s * 4.0) + A * (1 - np.exp(-b * 4.0)))
+    np.testing.assert_allclose(look[0, 0, :3], 255 * linear_to_srgb(behind), atol=1.0)
+    np.testing.assert_allclose(look[20, 30, :3], 255 * linear_to_srgb(0.5 * _lin(COLOUR)), atol=1.0)
+    scores = json.loads((folder / "preview" / "scores.json").read_text())
+    assert scores["look"]["room_light"] == [0.5, 0.5, 0.5]
+    assert scores["look"]["airlight"]["A"] == AIRLIGHT["A"]
+
+
+def test_a_deeper_layer_looks_darker_and_milkier_than_printed(tmp_path):
+    stack = make_stack(source_file="missing.obj")
+    stack.tile = {"id": "test", "airlight": AIRLIGHT, "refractive_index": 1.5}
+    stack.images[3][0:8, 48:60] = (*COLOUR, 255)  # the same colour on the back layer, 3 mm deep
+    folder = write_stack(stack, tmp_path / "stk")
+    assert run_cli([str(folder), "--views", "0,0", "--quiet"]) == 0
+    look = np.asarray(Image.open(folder / "preview" / "view_t00_p000_look.png"))[3, 55, :3]
+    A, s, b = (np.array(AIRLIGHT[k]) for k in ("A", "sigma_per_mm", "beta_per_mm"))
+    from fab.colour import linear_to_srgb
+
+    # the front rectangle is farther from that pixel (6.5 px) than the light cone reaches at
+    # 3 mm (3 tan(41.8 deg) = 2.7 mm = 5.4 px): lit fraction 1
+    expected = _lin(COLOUR) * np.exp(-s * 3.0) + A * (1 - np.exp(-b * 3.0))
+    np.testing.assert_allclose(look, 255 * linear_to_srgb(expected), atol=1.0)
+
+
+def test_large_stacks_preview_on_a_bounded_grid(tmp_path, capsys):
+    images = [np.zeros((900, 1200, 4), np.uint8) for _ in range(3)]
+    images[0][300:600, 400:800] = (*COLOUR, 255)
+    images[1][::2, ::2] = (255, 255, 255, 255)  # a fine checker: averages to half coverage
+    stack = Stack(kind="surface", images=images, z_mm=np.array([0.0, 1.0, 2.0]), pixel_pitch_mm=0.1,
+                  theta_max_deg=40.0, tile={"id": "test"}, source={"file": "missing.obj"})
+    folder = write_stack(stack, tmp_path / "big")
+    assert run_cli([str(folder), "--views", "0,0;30,0"]) == 0
+    scores = json.loads((folder / "preview" / "scores.json").read_text())
+    assert scores["preview_px"] == [384, 512]
+    assert scores["preview_pitch_mm"] == pytest.approx(0.1 * 1200 / 512)
+    with Image.open(folder / "preview" / "view_t00_p000_look.png") as im:
+        assert im.size == (512, 384)
+    assert "view 2/2" in capsys.readouterr().err  # progress
+    printed = np.asarray(Image.open(folder / "preview" / "view_t00_p000_printed.png")).astype(float)
+    # the checker layer shows as a half-covered grey over the checkerboard, not as aliasing
+    corner = printed[10:40, 10:40, 0]
+    assert corner.std() < 25
+
+
+@pytest.mark.parametrize("option, value", [("--background", "purple"), ("--light", "-1"),
+                                           ("--preview-px", "0")])
+def test_bad_room_options_are_refused(tmp_path, option, value, capsys):
+    from fab.cli import main
+
+    folder = write_stack(make_stack(), tmp_path / "stk")
+    with pytest.raises(SystemExit) as exc:
+        main(["preview", str(folder), option, value])
+    assert exc.value.code == 2
+    assert option in capsys.readouterr().err

@@ -1,0 +1,124 @@
+"""A surface stack's layers ready for the appearance model: linear colour and coverage at a bounded
+resolution, and the medium and light cone its tile describes.
+
+Large stacks (a 2400 x 2400 px ALPS stack is 9 x 23 MB of RGBA) are previewed on a coarser grid:
+each layer's premultiplied linear colour and coverage are area-averaged onto it
+(:func:`fab.area_resample.area_resize`), so a cell shows the mean light of the printed pixels it
+covers, as the eye at that distance sees it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from fab.absorption import AirlightModel
+from fab.area_resample import area_resize
+from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear
+
+__all__ = ["LookLayers", "look_layers", "tile_airlight", "tile_light_cone_rad", "printed_rgba"]
+
+
+@dataclass
+class LookLayers:
+    """Layers of a surface stack on the grid the look is computed on.
+
+    Attributes
+    ----------
+    colour : (L, h, w, 3) float32
+        Printed colour, linear RGB (straight, not premultiplied; 0 where nothing is printed).
+    alpha : (L, h, w) float32
+        Ink coverage in [0, 1].
+    pitch_mm : float
+        Cell size, mm.
+    factor : float
+        Print pixels per cell (1: the print grid itself).
+    """
+
+    colour: np.ndarray
+    alpha: np.ndarray
+    pitch_mm: float
+    factor: float
+
+    @property
+    def shape(self) -> tuple[int, int]:
+        return int(self.alpha.shape[1]), int(self.alpha.shape[2])
+
+
+def preview_grid(height: int, width: int, max_px: int | None) -> tuple[int, int]:
+    """(h, w) of a grid whose longer side is at most ``max_px`` (None: the stack's own)."""
+    if max_px is None or max(height, width) <= max_px:
+        return int(height), int(width)
+    f = max_px / max(height, width)
+    return max(1, int(round(height * f))), max(1, int(round(width * f)))
+
+
+def look_layers(images, pitch_mm: float, max_px: int | None = None) -> LookLayers:
+    """Decode RGBA layer images (sRGB colour, alpha coverage) onto a grid of at most ``max_px``.
+
+    Parameters
+    ----------
+    images : sequence of (H, W, 4) uint8
+    pitch_mm : float
+        Print pixel size, mm.
+    max_px : int or None
+        Longer side of the grid; None keeps the print grid.
+
+    Returns
+    -------
+    LookLayers
+    """
+    H, W = images[0].shape[:2]
+    h, w = preview_grid(H, W, max_px)
+    L = len(images)
+    colour = np.zeros((L, h, w, 3), np.float32)
+    alpha = np.zeros((L, h, w), np.float32)
+    for k, image in enumerate(images):
+        a = from_uint8(image[..., 3])
+        if not a.any():
+            continue
+        premult = srgb_to_linear(from_uint8(image[..., :3])) * a[..., None]
+        if (h, w) != (H, W):
+            premult = area_resize(premult, h, w)
+            a = area_resize(a, h, w)
+        alpha[k] = a
+        np.divide(premult, np.maximum(a, 1e-12)[..., None], out=colour[k])
+        colour[k][a <= 0] = 0.0
+    np.clip(colour, 0.0, 1.0, out=colour)
+    return LookLayers(colour, alpha, float(pitch_mm) * W / w, W / w)
+
+
+def printed_rgba(layers: LookLayers) -> np.ndarray:
+    """(L, h, w, 4) float32: sRGB colour and coverage, as :func:`fab.evaluate.composite_stack`
+    and :func:`fab.evaluate.score_view` take them."""
+    rgba = np.empty(layers.alpha.shape + (4,), np.float32)
+    rgba[..., :3] = linear_to_srgb(layers.colour)
+    rgba[..., 3] = layers.alpha
+    return rgba
+
+
+def tile_airlight(tile: dict) -> AirlightModel | None:
+    """The airlight model a stack's tile record carries (None when it has none)."""
+    record = (tile or {}).get("airlight") if isinstance(tile, dict) else None
+    if not isinstance(record, dict):
+        return None
+    try:
+        return AirlightModel(np.asarray(record["A"], np.float64), np.asarray(record["sigma_per_mm"], np.float64),
+                             np.asarray(record["beta_per_mm"], np.float64))
+    except (KeyError, TypeError, ValueError):
+        return None
+
+
+def tile_light_cone_rad(tile: dict, theta_max_deg: float) -> float:
+    """Half angle of the room light's cone inside the tile: the critical angle of its medium
+    (from ``critical_angle_deg`` or ``refractive_index``), else the stack's viewing cone."""
+    tile = tile if isinstance(tile, dict) else {}
+    angle = tile.get("critical_angle_deg")
+    if isinstance(angle, (int, float)) and 0 < angle < 90:
+        return math.radians(float(angle))
+    n = tile.get("refractive_index")
+    if isinstance(n, (int, float)) and n > 1:
+        return math.asin(1.0 / float(n))
+    return math.radians(float(theta_max_deg))

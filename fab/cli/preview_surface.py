@@ -1,0 +1,232 @@
+"""``multilayer preview DIR`` for surface stacks: the stack as it will look through its glass.
+
+For every view it renders, on a grid of at most ``--preview-px`` pixels (layers area-averaged onto
+it), the stack *as seen through the medium* (:mod:`fab.appearance`: each layer lit by the room
+light that gets past the layers in front and seen through the glass in front of it, over the
+background behind the stack) and the printed colours as they are; when the source mesh is at
+hand, the mesh along the same rays, with cracks, ghosts and the colour error of both the look
+(raw, and adapted to a uniform gain and offset) and the printed colours. Writes
+``VIEW_look.png``, ``VIEW_printed.png``, ``VIEW_mesh.png``, ``contact_sheet.png`` and
+``scores.json``, every file atomically.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["run_surface", "DEFAULT_PREVIEW_PX", "parse_background", "parse_light"]
+
+#: Longer side of the grid surface stacks are previewed on, pixels.
+DEFAULT_PREVIEW_PX = 512
+
+_NAMED = {"black": (0, 0, 0), "white": (255, 255, 255), "grey": (128, 128, 128), "gray": (128, 128, 128)}
+
+
+def parse_background(text: str) -> tuple[float, float, float]:
+    """``black``, ``white``, ``grey``, ``R,G,B`` (0-255 sRGB) or ``#rrggbb`` -> linear RGB;
+    argparse type."""
+    from fab.colour import srgb_to_linear
+
+    t = text.strip().lower()
+    values: list[int] = []
+    try:
+        if t in _NAMED:
+            values = list(_NAMED[t])
+        elif t.startswith("#") and len(t) == 7:
+            values = [int(t[i:i + 2], 16) for i in (1, 3, 5)]
+        else:
+            values = [int(v) for v in t.split(",")]
+    except ValueError:
+        values = []
+    if len(values) != 3 or not all(0 <= v <= 255 for v in values):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected black, white, grey, R,G,B with values 0-255, or #rrggbb")
+    return tuple(float(v) for v in srgb_to_linear(np.array(values) / 255.0))
+
+
+def parse_light(text: str) -> tuple[float, float, float]:
+    """``1``, ``0.5`` or ``R,G,B``: room light relative to the light the colours are made for
+    (linear, each in [0, 10]); argparse type."""
+    try:
+        values = [float(v) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if len(values) == 1:
+        values *= 3
+    if len(values) != 3 or not all(math.isfinite(v) and 0.0 <= v <= 10.0 for v in values):
+        raise argparse.ArgumentTypeError(
+            f"{text!r}: expected one relative brightness or R,G,B, each between 0 and 10")
+    return tuple(values)
+
+
+def _load_mesh(path: Path, default_colour=None):
+    """(ColoredMesh or None, note). Parts without colour take the stack's default colour (the
+    one ``compute`` was given), else mid grey: the preview compares coverage even then."""
+    try:
+        from fab.exchange.mesh_files import load_mesh
+    except Exception as exc:  # the loader is optional here: preview the stack alone
+        return None, f"mesh loader unavailable ({type(exc).__name__}: {exc})"
+    try:
+        return load_mesh(path, default_colour=default_colour or (0.5, 0.5, 0.5)), None
+    except Exception as exc:
+        return None, f"cannot load mesh {path} ({type(exc).__name__}: {exc})"
+
+
+def _table(rows: list[dict], with_mesh: bool) -> str:
+    def pct(v):
+        return "     n/a" if v is None else f"{100.0 * v:7.2f}%"
+
+    def num(v):
+        return "    n/a" if v is None else f"{v:7.2f}"
+
+    if not with_mesh:
+        lines = ["view               theta    phi   stack covers"]
+        lines += [f"{r['view']:<18} {r['theta_deg']:5g} {r['phi_deg']:6g}   {pct(r['stack_covered_fraction'])}"
+                  for r in rows]
+        return "\n".join(lines)
+    lines = ["                                                              "
+             "printed      look dE00 (mean)",
+             "view               theta    phi  band   object    cracks     raw   ghosts"
+             "  dE mean      raw  adapted  hue p99"]
+    for r in rows:
+        look = r["look"]
+        lines.append(
+            f"{r['view']:<18} {r['theta_deg']:5g} {r['phi_deg']:6g} {r['band_px']:5d} "
+            f"{r['object_px']:8d} {pct(r['crack_fraction'])} {pct(r['raw_crack_fraction'])} "
+            f"{pct(r['ghost_fraction'])} {num(r['delta_e_mean'])}  {num(look['raw_mean'])}  "
+            f"{num(look['adapted_mean'])}  {num(look['hue_p99_deg'])}")
+    return "\n".join(lines)
+
+
+def _caption(theta: float, phi: float, score, look) -> list[str]:
+    from fab.preview import caption_lines
+
+    lines = caption_lines(theta, phi, score)
+    if score is None:
+        return lines
+    de = score.delta_e_mean
+    lines[-1] = (("printed dE " + ("n/a" if not np.isfinite(de) else f"{de:.1f}"))
+                 + (f"  look {look.raw_mean:.1f}/{look.adapted_mean:.1f}" if np.isfinite(look.raw_mean) else ""))
+    return lines
+
+
+def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
+    """The preview of a ``kind = "surface"`` stack; returns the exit code."""
+    from fab import evaluate, preview
+    from fab.appearance.judge import look_errors
+    from fab.appearance.lit import lit_fraction
+    from fab.appearance.look import Room, render_look
+    from fab.appearance.stack_look import look_layers, printed_rgba, tile_airlight, tile_light_cone_rad
+    from fab.cli.preview import find_source, nan_to_none, png_bytes, u8, view_name
+    from fab.colour import linear_to_srgb, srgb_to_linear
+    from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
+
+    quiet = bool(getattr(args, "quiet", False))
+
+    def say(text: str, end: str = "\n") -> None:
+        if not quiet:
+            print(text, end=end, file=sys.stderr, flush=True)
+
+    mesh_path, note = find_source(stack, folder, getattr(args, "mesh", None))
+    if getattr(args, "mesh", None) and mesh_path is None:
+        print(f"multilayer preview: {note}", file=sys.stderr)
+        return 2
+    mesh = None
+    if mesh_path is not None:
+        mesh, note = _load_mesh(mesh_path, (stack.steps or {}).get("default_colour"))
+    if mesh is None:
+        print(f"note: {note}: rendering the stack only", file=sys.stderr)
+    else:
+        mesh = evaluate.mesh_in_stack_coordinates(stack, mesh)
+    model = tile_airlight(stack.tile)
+    if model is None:
+        print("note: the stack's tile record has no airlight model: the look is shown through "
+              "clear glass", file=sys.stderr)
+    room = Room(light=getattr(args, "light", None) or (1.0, 1.0, 1.0),
+                background=getattr(args, "background", None) or (0.0, 0.0, 0.0))
+    started = time.perf_counter()
+    size = int(getattr(args, "preview_px", None) or DEFAULT_PREVIEW_PX)
+    layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
+    stack.images = []  # the print-size images are no longer needed
+    h, w = layers.shape
+    rgba = printed_rgba(layers)
+    z = np.asarray(stack.z_mm, np.float64)
+    lit = lit_fraction(layers.alpha, z, layers.pitch_mm, tile_light_cone_rad(stack.tile, stack.theta_max_deg)) \
+        if len(z) > 1 else None
+    lit_img = lit.resampled(h, w) if lit is not None else np.ones_like(layers.alpha)
+    say(f"  layers on a {w} x {h} grid ({layers.pitch_mm * 1000:.0f} um cells), lit fraction: "
+        f"{time.perf_counter() - started:.1f} s")
+    out = Path(args.out) if getattr(args, "out", None) else folder / "preview"
+    thumb = int(getattr(args, "thumb", 256) or 256)
+    background = preview.checkerboard(h, w)
+    cells, masks, captions, rows = [], [], [], []
+    try:
+        for n, (theta, phi) in enumerate(views):
+            name = view_name(theta, phi)
+            say(f"\r  view {n + 1}/{len(views)} (theta {theta:g}, phi {phi:g})  "
+                f"{time.perf_counter() - started:6.1f} s", end="")
+            look, coverage = render_look(layers.colour, layers.alpha, lit_img, z, layers.pitch_mm,
+                                         theta, phi, model, room)
+            look_img = linear_to_srgb(look)
+            if mesh is not None:
+                score, im = evaluate.score_view(rgba, z, layers.pitch_mm, mesh, theta, phi)
+                printed_img = preview.over_background(im["stack"], background)
+                mesh_img = preview.mesh_on_background(im["mesh"], im["covered"], background)
+                errors, _ = look_errors(look, srgb_to_linear(im["mesh"]), im["covered"] & (coverage >= 0.5))
+                marks = np.zeros((h, w, 3), dtype=np.float32)
+                marks[im["cracks"]] = preview.CRACK_RGB
+                marks[im["ghosts"]] = preview.GHOST_RGB
+                cells.append([mesh_img, look_img, printed_img,
+                              preview.defect_overlay(im["stack"], im["cracks"], im["ghosts"])])
+                masks.append([None, None, None, marks])
+                captions.append(_caption(theta, phi, score, errors))
+                rows.append({"view": name, **{k: nan_to_none(v) for k, v in asdict(score).items()},
+                             "look": {k: nan_to_none(v) for k, v in asdict(errors).items()}})
+                atomic_write_bytes(out / f"{name}_mesh.png", png_bytes(u8(mesh_img)))
+            else:
+                image = evaluate.composite_stack(rgba, z, layers.pitch_mm, theta, phi)
+                printed_img = preview.over_background(image, background)
+                cells.append([look_img, printed_img])
+                captions.append(preview.caption_lines(theta, phi, None))
+                rows.append({"view": name, "theta_deg": theta, "phi_deg": phi,
+                             "stack_covered_fraction": float(np.mean(image[..., 3] >= 0.5))})
+            atomic_write_bytes(out / f"{name}_look.png", png_bytes(u8(look_img)))
+            atomic_write_bytes(out / f"{name}_printed.png", png_bytes(u8(printed_img)))
+        say(f"\r  {len(views)} views rendered in {time.perf_counter() - started:.1f} s" + " " * 24)
+        labels = ["mesh", "look", "printed", "cracks/ghosts"] if mesh is not None else ["look", "printed"]
+        sheet = preview.contact_sheet(cells, labels, captions, thumb_max=thumb,
+                                      masks=masks if mesh is not None else None)
+        atomic_write_bytes(out / "contact_sheet.png", png_bytes(sheet))
+        report = {
+            "stack": str(folder.resolve()),
+            "kind": "surface",
+            "mesh": None if mesh is None else str(mesh_path),
+            "mesh_note": note if mesh is None else None,
+            "preview_px": [h, w], "preview_pitch_mm": layers.pitch_mm,
+            "look": {
+                "model": "DESIGN 4.8 first order: lit fraction inside the critical cone from every "
+                         "front layer, airlight model along the slanted path, background behind",
+                "room_light": room.light.tolist(), "background_linear": room.background.tolist(),
+                "airlight": None if model is None else {k: np.asarray(v).tolist() for k, v in asdict(model).items()},
+                "adapted": "after the per-channel gain and offset (linear RGB, least squares) that "
+                           "bring the look closest to the mesh albedo over the view",
+            },
+            "alpha_threshold": 0.5,
+            "band": "ceil(0.5 * spacing_px * tan(theta)); silhouette eroded/dilated by a disc",
+            "views": rows,
+        }
+        atomic_write_text(out / "scores.json", json.dumps(report, indent=2, allow_nan=False) + "\n")
+    except OSError as exc:
+        print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
+        return 1
+    print(_table(rows, mesh is not None))
+    print(f"wrote {len(views)} views, contact_sheet.png and scores.json to {out}")
+    return 0
