@@ -19,6 +19,7 @@ __all__ = ["add_parser", "run", "Progress", "file_sha256", "write_stack_folder"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    from fab.cli.arguments import colour_arg
     from fab.projection import PROJECTIONS, ProjectionOptions
 
     defaults = ProjectionOptions()
@@ -53,7 +54,7 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-absorption", action="store_true", help="do not compensate the medium's absorption")
     p.add_argument("--compress-layers", type=int, default=3,
                    help="front layers whose gamut is compressed to the next one's (default 3, the paper's)")
-    p.add_argument("--default-colour", type=_colour_arg, dest="default_colour", metavar="R,G,B",
+    p.add_argument("--default-colour", type=colour_arg, dest="default_colour", metavar="R,G,B",
                    help="colour (0-255 sRGB, or #rrggbb) for parts that have none; STL files, "
                         "which never have colour, default to mid grey")
     p.add_argument("--bake", choices=["none", "ambient"], default="none",
@@ -64,23 +65,6 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     compute_volume.add_arguments(p)
     p.set_defaults(func=run)
     return p
-
-
-def _colour_arg(text: str) -> tuple[float, float, float]:
-    """``"200,120,40"`` or ``"#c87828"`` (sRGB) -> linear RGB in [0, 1]; argparse type."""
-    from fab.colour import srgb_to_linear
-
-    t = text.strip()
-    try:
-        if t.startswith("#") and len(t) == 7:
-            values = [int(t[i:i + 2], 16) for i in (1, 3, 5)]
-        else:
-            values = [int(v) for v in t.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(0 <= v <= 255 for v in values):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected R,G,B with values 0-255, or #rrggbb")
-    return tuple(float(v) for v in srgb_to_linear([v / 255 for v in values]))
 
 
 class Progress:

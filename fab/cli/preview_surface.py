@@ -27,29 +27,12 @@ __all__ = ["run_surface", "DEFAULT_PREVIEW_PX", "parse_background", "parse_light
 #: Longer side of the grid surface stacks are previewed on, pixels.
 DEFAULT_PREVIEW_PX = 512
 
-_NAMED = {"black": (0, 0, 0), "white": (255, 255, 255), "grey": (128, 128, 128), "gray": (128, 128, 128)}
-
-
 def parse_background(text: str) -> tuple[float, float, float]:
     """``black``, ``white``, ``grey``, ``R,G,B`` (0-255 sRGB) or ``#rrggbb`` -> linear RGB;
     argparse type."""
-    from fab.colour import srgb_to_linear
+    from fab.cli.arguments import colour_arg
 
-    t = text.strip().lower()
-    values: list[int] = []
-    try:
-        if t in _NAMED:
-            values = list(_NAMED[t])
-        elif t.startswith("#") and len(t) == 7:
-            values = [int(t[i:i + 2], 16) for i in (1, 3, 5)]
-        else:
-            values = [int(v) for v in t.split(",")]
-    except ValueError:
-        values = []
-    if len(values) != 3 or not all(0 <= v <= 255 for v in values):
-        raise argparse.ArgumentTypeError(
-            f"{text!r}: expected black, white, grey, R,G,B with values 0-255, or #rrggbb")
-    return tuple(float(v) for v in srgb_to_linear(np.array(values) / 255.0))
+    return colour_arg(text)
 
 
 def parse_light(text: str) -> tuple[float, float, float]:
