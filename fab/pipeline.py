@@ -1,21 +1,27 @@
 """The surface pipeline: placed mesh in, layer images out (paper 3.1, DESIGN 4).
 
 Stages, each timed: projection (view directions, ray casting, saliency, graph cut: see
-:mod:`fab.projection`), then per layer shadow correction (:mod:`fab.shadow`) and absorption
-compensation (:mod:`fab.absorption`), then encoding to 8-bit sRGB + alpha. Pure: arrays in,
-arrays out; no files.
+:mod:`fab.projection`), then the colour corrections, then encoding to 8-bit sRGB + alpha. The
+corrections are by default those of the appearance model (:mod:`fab.appearance.correct`: the
+physical lit fraction of every layer, the medium along the viewing path, gamut mapping in Oklab);
+``corrections="paper"`` keeps the paper's (ambient occlusion under the flattened occluder,
+:mod:`fab.shadow`, and linear compression into the fourth layer's range, :mod:`fab.absorption`)
+as the yardstick. Pure: arrays in, arrays out; no files.
 """
 
 from __future__ import annotations
 
 import math
 import time
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Callable
 
 import numpy as np
 
 from fab.absorption import AirlightModel, compensate_absorption
+from fab.appearance.choose import DEFAULT_SHADOW_LEVELS, choose_compression
+from fab.appearance.correct import LookCorrection, correct_for_look
+from fab.appearance.lit import lit_fraction
 from fab.colour import linear_to_srgb, to_uint8
 from fab.mesh import ColoredMesh
 from fab.placement import Placement, place_on_tile
@@ -24,7 +30,10 @@ from fab.shadow import correct_shadow
 from fab.surface import OcclusionPlan
 
 __all__ = ["SurfaceOptions", "SurfaceResult", "PlacedSurface", "place_surface", "compute_surface_layers",
-           "correct_layers"]
+           "correct_layers", "CORRECTIONS"]
+
+#: The colour corrections: on the appearance model (default), or the paper's.
+CORRECTIONS = ("look", "paper")
 
 Progress = Callable[[str, int, int], None]
 
@@ -38,27 +47,51 @@ class SurfaceOptions:
     method : str
         A key of :data:`fab.projection.PROJECTIONS`.
     projection : ProjectionOptions
+    corrections : {"look", "paper"}
+        Which corrections: on the appearance model, or the paper's.
     shadow_correction : bool
+        Compensate the shadows of the layers in front.
     min_ao : float
-        Floor on ambient occlusion in the shadow correction (gain at most 1 / min_ao).
+        Paper's correction: floor on ambient occlusion (gain at most 1 / min_ao).
     absorption : bool
+        Compensate the medium.
     airlight : AirlightModel or None
         Required when ``absorption`` is on.
     compress_layers : int
-        Layers in front of the reference layer whose gamut is compressed (paper: 3, so the
+        Depth, in spacings, whose visible range every layer is compressed into (paper: 3, so the
         reference is the fourth layer).
+    look : LookCorrection
+        The look correction's other parameters (its ``reference_layers``, ``shadows`` and
+        ``medium`` are taken from ``compress_layers``, ``shadow_correction`` and ``absorption``).
+    light_cone_rad : float or None
+        Half angle of the room light's cone inside the medium (the tile's critical angle); None
+        takes the viewing cone.
+    measured : tuple of str
+        Look corrections: the parameters chosen per stack by measurement on the model
+        (:func:`fab.appearance.choose.choose_compression`) rather than taken as given, of
+        ``"shadow_level"`` and ``"reference_layers"``.
     """
 
     method: str = "mean-view"
     projection: ProjectionOptions = field(default_factory=ProjectionOptions)
+    corrections: str = "look"
     shadow_correction: bool = True
     min_ao: float = 0.25
     absorption: bool = True
     airlight: AirlightModel | None = None
     compress_layers: int = 3
+    look: LookCorrection = field(default_factory=LookCorrection)
+    light_cone_rad: float | None = None
+    measured: tuple = ("shadow_level", "reference_layers")
 
-    def describe(self) -> dict:
-        """JSON-able record of the steps and their parameters (for ``stack.json``)."""
+    def look_parameters(self) -> LookCorrection:
+        """The look correction with this stack's switches and reference depth."""
+        return replace(self.look, reference_layers=float(self.compress_layers),
+                       shadows=self.shadow_correction, medium=self.absorption)
+
+    def describe(self, notes: dict | None = None) -> dict:
+        """JSON-able record of the steps and their parameters (for ``stack.json``); ``notes`` from
+        :func:`correct_layers` adds what the look correction chose."""
         steps = {"method": self.method}
         if self.method == "mean-view":
             p = asdict(self.projection)
@@ -66,8 +99,25 @@ class SurfaceOptions:
                                  "bias_spacings": p.pop("cut_bias"),
                                  "saliency_sigmas_px": list(p.pop("saliency_sigmas"))}
             steps.update(p)
-        steps["shadow_correction"] = {"enabled": self.shadow_correction, "min_ao": self.min_ao}
+        steps["corrections"] = self.corrections
+        steps["shadow_correction"] = {"enabled": self.shadow_correction}
         steps["absorption"] = {"enabled": self.absorption, "compress_layers": self.compress_layers}
+        if self.corrections == "paper":
+            steps["shadow_correction"]["min_ao"] = self.min_ao
+        elif self.shadow_correction or self.absorption:
+            chosen = (notes or {}).get("look", {})
+            look = {"shadow_level": chosen.get("shadow_level", self.look.shadow_level),
+                    "reference_layers": chosen.get("reference_layers", float(self.compress_layers)),
+                    "design_theta_deg": self.look.design_theta_deg,
+                    "measured": list(self.measured),
+                    "light_cone_deg": None if self.light_cone_rad is None else math.degrees(self.light_cone_rad),
+                    "lit_fraction": "cosine-weighted critical cone, every front layer at its own distance",
+                    "gamut_mapping": "Oklab: hue and lightness kept, chroma given up first"}
+            if "tried" in chosen:
+                look["tried"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in c.items()
+                                  if k != "per_view"} for c in chosen["tried"]]
+            steps["look"] = look
+            steps["absorption"]["compress_layers"] = look["reference_layers"]
         if self.absorption and self.airlight is not None:
             steps["absorption"].update({k: np.asarray(v).tolist() for k, v in asdict(self.airlight).items()})
         return steps
@@ -84,11 +134,14 @@ class SurfaceResult:
     projection : LayerProjection
     seconds : dict
         Stage -> seconds.
+    notes : dict
+        What the corrections chose (see :func:`correct_layers`).
     """
 
     images: list[np.ndarray]
     projection: LayerProjection
     seconds: dict
+    notes: dict = field(default_factory=dict)
 
 
 @dataclass
@@ -111,14 +164,22 @@ def place_surface(mesh: ColoredMesh, rotation: np.ndarray, tile, layers: int, re
 
 
 def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
-                   plan: OcclusionPlan | None = None, seconds: dict | None = None) -> np.ndarray:
-    """Apply shadow correction and absorption compensation to projected layers.
+                   plan: OcclusionPlan | None = None, seconds: dict | None = None,
+                   notes: dict | None = None) -> np.ndarray:
+    """Apply the colour corrections to projected layers.
 
     Parameters
     ----------
     alpha : (L, H, W) float
     albedo : (L, H, W, 3) float
         Linear RGB wanted appearance.
+    plan : OcclusionPlan, optional
+        The paper's correction reuses the projection's kernels.
+    seconds : dict, optional
+        Stage -> seconds, filled in.
+    notes : dict, optional
+        Filled in with what the look correction chose (``"look"``: the parameters used and
+        every candidate measured).
 
     Returns
     -------
@@ -126,6 +187,43 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
         Linear RGB to print.
     """
     seconds = {} if seconds is None else seconds
+    if options.corrections not in CORRECTIONS:
+        raise ValueError(f"unknown corrections {options.corrections!r}: expected one of {', '.join(CORRECTIONS)}")
+    if options.absorption and options.airlight is None:
+        raise ValueError("absorption is on but no airlight parameters were given")
+    if options.corrections == "paper":
+        return _paper_corrections(alpha, albedo, geometry, options, plan, seconds)
+    if not (options.shadow_correction or options.absorption):
+        return np.array(albedo, dtype=np.float32, copy=True)
+    lit = None
+    if options.shadow_correction and alpha.shape[0] > 1:
+        t0 = time.perf_counter()
+        cone = geometry.theta_max_rad if options.light_cone_rad is None else options.light_cone_rad
+        lit = lit_fraction(alpha, geometry.z_mm, geometry.pixel_pitch_mm, cone)
+        seconds["lit fraction"] = time.perf_counter() - t0
+    params = options.look_parameters()
+    if options.measured:
+        t0 = time.perf_counter()
+        levels = DEFAULT_SHADOW_LEVELS if "shadow_level" in options.measured else (params.shadow_level,)
+        refs = None if "reference_layers" in options.measured else (params.reference_layers,)
+        params, tried = choose_compression(albedo, alpha, lit, geometry.z_mm, geometry.pixel_pitch_mm,
+                                           options.airlight, params, levels, refs)
+        seconds["compression choice"] = time.perf_counter() - t0
+        if notes is not None:
+            notes["look"] = {"shadow_level": params.shadow_level, "reference_layers": params.reference_layers,
+                             "tried": [asdict(c) for c in tried]}
+    elif notes is not None:
+        notes["look"] = {"shadow_level": params.shadow_level, "reference_layers": params.reference_layers}
+    t0 = time.perf_counter()
+    out = correct_for_look(albedo, alpha, lit, geometry.z_mm, options.airlight, params)
+    seconds["look correction"] = time.perf_counter() - t0
+    return out
+
+
+def _paper_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
+                       plan: OcclusionPlan | None, seconds: dict) -> np.ndarray:
+    """The paper's shadow correction (divide by flattened-occluder AO) and absorption compensation
+    (linear compression into the reference layer's range, clipped beyond it)."""
     out = np.array(albedo, dtype=np.float32, copy=True)
     L = alpha.shape[0]
     if options.shadow_correction and L > 1:
@@ -138,8 +236,6 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
             occluder = np.maximum(occluder, alpha[k])
         seconds["shadow correction"] = time.perf_counter() - t0
     if options.absorption:
-        if options.airlight is None:
-            raise ValueError("absorption is on but no airlight parameters were given")
         t0 = time.perf_counter()
         reference = options.compress_layers * geometry.spacing_mm
         for k in range(L):
@@ -156,7 +252,8 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
     plan = OcclusionPlan((geometry.height_px, geometry.width_px), geometry.spacing_px, geometry.theta_max_rad)
     proj = project(options.method, mesh_in_stack, geometry, options.projection, progress=progress, plan=plan)
     seconds = dict(proj.seconds)
-    colour = correct_layers(proj.alpha, proj.albedo, geometry, options, plan, seconds)
+    notes: dict = {}
+    colour = correct_layers(proj.alpha, proj.albedo, geometry, options, plan, seconds, notes)
     t0 = time.perf_counter()
     images = []
     for k in range(colour.shape[0]):
@@ -166,4 +263,4 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
         rgba[inked, :3] = to_uint8(linear_to_srgb(colour[k][inked]))
         images.append(rgba)
     seconds["encoding"] = time.perf_counter() - t0
-    return SurfaceResult(images, proj, seconds)
+    return SurfaceResult(images, proj, seconds, notes)

@@ -19,8 +19,9 @@ lightness are kept, chroma goes first, and only then lightness.
 ``shadow_level`` is the dimming: 1 keeps the full brightness of the front layer and leaves
 shadowed white as grey; lower values dim the whole object so that white in that much shadow still
 looks like the lit white. ``reference_layers`` plays the same part for the medium (the paper's
-compression into the fourth layer is 3). The defaults were chosen by measurement
-(``docs/quality.md``).
+compression into the fourth layer is 3). The pipeline chooses both per stack by measurement on
+the model (:mod:`fab.appearance.choose`); the defaults here are the best fixed pair over the
+meshes of ``docs/quality.md``.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from fab.absorption import AirlightModel
 from fab.appearance.gamut import map_into_box
 from fab.appearance.lit import LitFraction
 
-__all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look"]
+__all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look", "print_for_look"]
 
 #: Smallest light-times-transmittance a print is solved for; below it a pixel shows only airlight.
 _MIN_REACH = 1e-4
@@ -59,9 +60,9 @@ class LookCorrection:
         Compensate the medium (False: no attenuation, no airlight).
     """
 
-    shadow_level: float = 0.6
+    shadow_level: float = 0.5
     reference_layers: float = 3.0
-    design_theta_deg: float = 20.0
+    design_theta_deg: float = 0.0
     shadows: bool = True
     medium: bool = True
 
@@ -142,8 +143,24 @@ def correct_for_look(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | N
         else:
             e = np.ones(int(inked.sum()), np.float32)
         lo, reach = layer_box(e, z[k] - z[0], medium, params.design_theta_deg)
-        wanted = target_look(albedo[k][inked], spacing, medium, params)
-        shown = map_into_box(wanted, lo, lo + reach)
-        K = (shown - lo) / np.maximum(reach, _MIN_REACH)
-        out[k][inked] = np.clip(K, 0.0, 1.0)
+        out[k][inked] = print_for_look(target_look(albedo[k][inked], spacing, medium, params), lo, reach)
     return out
+
+
+def print_for_look(wanted: np.ndarray, lo: np.ndarray, reach: np.ndarray) -> np.ndarray:
+    """The printed colour K in [0, 1] whose look ``lo + K * reach`` is the wanted look brought into
+    the box perceptually (:func:`fab.appearance.gamut.map_into_box`).
+
+    Parameters
+    ----------
+    wanted : (N, 3) float
+        Wanted look, linear RGB.
+    lo : (3,) or (N, 3) float
+    reach : (N, 3) float
+
+    Returns
+    -------
+    (N, 3) float32
+    """
+    shown = map_into_box(wanted, lo, lo + reach)
+    return np.clip((shown - lo) / np.maximum(reach, _MIN_REACH), 0.0, 1.0).astype(np.float32)

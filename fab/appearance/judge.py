@@ -107,7 +107,7 @@ class LookErrors:
 
 
 def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
-                chroma_min: float = 10.0) -> tuple[LookErrors, dict]:
+                chroma_min: float = 10.0, hue: bool = True, raw: bool = True) -> tuple[LookErrors, dict]:
     """Raw and adapted CIEDE2000 of a look against the albedo where ``mask`` holds.
 
     Parameters
@@ -118,6 +118,8 @@ def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
         Pixels to judge (both the mesh and the stack cover).
     chroma_min : float
         Albedo chroma (CIE LCh) above which the hue error is counted.
+    hue, raw : bool
+        Measure the hue error and the raw error (False leaves them NaN, and is faster).
 
     Returns
     -------
@@ -133,17 +135,22 @@ def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
     gain, offset = fit_gain_offset(seen, a)
     adapted = adapt(seen, gain, offset).astype(np.float32)
     srgb_a = linear_to_srgb(a)
-    raw = np.asarray(delta_e_2000(linear_to_srgb(seen), srgb_a), np.float32) if a.size else np.zeros(0, np.float32)
+    if not raw:
+        raw = np.full(a.shape[0], np.nan, np.float32)
+    elif a.size:
+        raw = np.asarray(delta_e_2000(linear_to_srgb(seen), srgb_a), np.float32)
+    else:
+        raw = np.zeros(0, np.float32)
     ad = np.asarray(delta_e_2000(linear_to_srgb(adapted), srgb_a), np.float32) if a.size else np.zeros(0, np.float32)
-    hue, n_chroma = float("nan"), 0
-    if a.size:
+    hue_p99, n_chroma = float("nan"), 0
+    if a.size and hue:
         lab_a, lab_s = lab(a), lab(adapted)
         chromatic = np.hypot(lab_a[:, 1], lab_a[:, 2]) > chroma_min
         n_chroma = int(chromatic.sum())
         if n_chroma:
-            hue = float(np.percentile(hue_difference_deg(lab_s[chromatic], lab_a[chromatic]), 99))
+            hue_p99 = float(np.percentile(hue_difference_deg(lab_s[chromatic], lab_a[chromatic]), 99))
     errors = LookErrors(int(mask.sum()), *_stats(raw), *_stats(ad), gain.tolist(), offset.tolist(),
-                        hue, n_chroma)
+                        hue_p99, n_chroma)
     maps = {"raw": np.full((h, w), np.nan, np.float32), "adapted": np.full((h, w), np.nan, np.float32),
             "adapted_look": np.zeros((h, w, 3), np.float32)}
     maps["raw"][mask] = raw

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import hashlib
+import math
 import sys
 import time
 from pathlib import Path
@@ -19,6 +20,7 @@ __all__ = ["add_parser", "run", "Progress", "file_sha256", "write_stack_folder"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
+    from fab.appearance.correct import LookCorrection
     from fab.cli.arguments import colour_arg
     from fab.projection import PROJECTIONS, ProjectionOptions
 
@@ -50,10 +52,24 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--no-graphcut", action="store_true", help="skip the min-cut (plain nearest-boundary split)")
     p.add_argument("--cut-weight", type=float, default=defaults.cut_weight,
                    help=f"weight of saliency edges against depth in the min-cut (default {defaults.cut_weight})")
-    p.add_argument("--no-shadow-correction", action="store_true", help="do not divide by ambient occlusion")
+    p.add_argument("--corrections", choices=["look", "paper"], default="look",
+                   help="colour corrections: 'look' (default) aims every layer at the same look through "
+                        "the medium in the light that gets past the layers in front; 'paper' divides by "
+                        "the flattened-occluder ambient occlusion and compresses linearly (the yardstick)")
+    p.add_argument("--no-shadow-correction", action="store_true",
+                   help="do not compensate the shadows of the layers in front")
     p.add_argument("--no-absorption", action="store_true", help="do not compensate the medium's absorption")
-    p.add_argument("--compress-layers", type=int, default=3,
-                   help="front layers whose gamut is compressed to the next one's (default 3, the paper's)")
+    p.add_argument("--compress-layers", type=int,
+                   help="depth, in layers, whose visible range every layer is compressed into (default: "
+                        "chosen per stack by measurement on the appearance model; 3, the paper's fourth "
+                        "layer, with --corrections paper)")
+    p.add_argument("--shadow-level", type=float, dest="shadow_level", metavar="E",
+                   help="look corrections: the lit fraction down to which white still looks white; the "
+                        "whole object is dimmed to it (default: chosen per stack by measurement on the "
+                        "appearance model, see docs/method.md)")
+    p.add_argument("--design-angle", type=float, dest="design_angle", metavar="DEG",
+                   help="look corrections: view angle inside the medium the depth compensation is made "
+                        f"for (default {LookCorrection().design_theta_deg:g})")
     p.add_argument("--default-colour", type=colour_arg, dest="default_colour", metavar="R,G,B",
                    help="colour (0-255 sRGB, or #rrggbb) for parts that have none; STL files, "
                         "which never have colour, default to mid grey")
@@ -140,6 +156,21 @@ def run(args: argparse.Namespace) -> int:
     return _run_surface(args)
 
 
+def _look_parameters(args: argparse.Namespace):
+    """The look correction's parameters from the command line (ValueError naming the option)."""
+    from fab.appearance.correct import LookCorrection
+
+    given = {k: v for k, v in (("shadow_level", args.shadow_level), ("design_theta_deg", args.design_angle))
+             if v is not None}
+    if given and args.corrections != "look":
+        raise ValueError("--shadow-level and --design-angle belong to --corrections look")
+    if args.shadow_level is not None and not 0.0 < args.shadow_level <= 1.0:
+        raise ValueError(f"--shadow-level must be in (0, 1], got {args.shadow_level:g}")
+    if args.design_angle is not None and not 0.0 <= args.design_angle < 90.0:
+        raise ValueError(f"--design-angle must be in [0, 90) degrees, got {args.design_angle:g}")
+    return LookCorrection(**given)
+
+
 def _run_surface(args: argparse.Namespace) -> int:
     from fab.absorption import AirlightModel
     from fab.exchange.mesh_files import MeshLoadError, load_mesh
@@ -167,8 +198,9 @@ def _run_surface(args: argparse.Namespace) -> int:
         theta = tile.critical_angle_deg if args.theta_max is None else float(args.theta_max)
         if not 0 < theta < 90:
             raise ValueError(f"--theta-max must be between 0 and 90 degrees, got {theta}")
-        if args.compress_layers < 0:
+        if args.compress_layers is not None and args.compress_layers < 0:
             raise ValueError("--compress-layers must be >= 0")
+        look = _look_parameters(args)
         t0 = time.perf_counter()
         mesh = load_mesh(args.mesh, default_colour=args.default_colour)
         load_seconds = time.perf_counter() - t0
@@ -192,15 +224,19 @@ def _run_surface(args: argparse.Namespace) -> int:
     options = SurfaceOptions(
         method=args.method,
         projection=ProjectionOptions(graphcut=not args.no_graphcut, cut_weight=args.cut_weight),
-        shadow_correction=not args.no_shadow_correction,
+        corrections=args.corrections, shadow_correction=not args.no_shadow_correction,
         absorption=absorption, airlight=AirlightModel.from_profile(tile.airlight),
-        compress_layers=args.compress_layers)
+        compress_layers=3 if args.compress_layers is None else args.compress_layers, look=look,
+        light_cone_rad=math.radians(tile.critical_angle_deg),
+        measured=tuple(name for name, given in (("shadow_level", args.shadow_level),
+                                                ("reference_layers", args.compress_layers))
+                       if given is None))
     progress.say(f"{Path(args.mesh).name}: {len(mesh.faces)} faces -> {args.layers} layers of "
                  f"{placement.width_px} x {placement.height_px} px on {tile.id} "
                  f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "
                  f"theta_max {theta:.1f} deg, method {args.method})")
     result = compute_surface_layers(placed.mesh, geometry, options, progress)
-    steps = options.describe()
+    steps = options.describe(result.notes)
     steps["view"] = args.view
     steps["bake"] = args.bake
     steps["default_colour"] = None if args.default_colour is None else list(args.default_colour)
