@@ -27,7 +27,7 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.appearance.lit import lit_fraction
 from fab.appearance.look import Room
-from fab.appearance.refine import RefineOptions, ViewTarget, refine_over_views, refinement_views
+from fab.appearance.refine import RefineOptions
 from fab.appearance.score import MeshView, ViewLook, mesh_views, score_looks
 from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
 from fab.exchange.mesh_files import load_mesh
@@ -99,21 +99,12 @@ def prepare(name: str, path: Path, view: str, resolution: int, layers: int = 9,
 
 
 def refined(case: Case, options: SurfaceOptions, refine: RefineOptions = RefineOptions()) -> tuple[np.ndarray, float]:
-    """Printed colours refined over the views of ``refine`` (targets ray-cast here), and seconds;
-    the compression is the one the look correction measures for this stack."""
-    g = case.geometry
+    """Printed colours refined over the views of ``refine`` (as ``compute --refine``), and seconds."""
+    from fab.raycast import SurfaceCaster
+
     t0 = time.perf_counter()
-    notes: dict = {}
-    corrected(case, options, notes)
-    options = replace(options, compress_layers=notes["look"]["reference_layers"], measured=(),
-                      look=replace(options.look, shadow_level=notes["look"]["shadow_level"]))
-    views = refinement_views(refine, math.degrees(g.theta_max_rad))
-    targets = [ViewTarget(m.theta_deg, m.phi_deg, m.albedo, m.covered)
-               for m in mesh_views(case.placed.mesh, (g.height_px, g.width_px), g.pixel_pitch_mm,
-                                   float(g.z_mm[0]), views)]
-    lit = lit_fraction(case.alpha, g.z_mm, g.pixel_pitch_mm, case.cone_rad)
-    colour = refine_over_views(case.albedo, case.alpha, lit, g.z_mm, g.pixel_pitch_mm, case.model,
-                               options.look_parameters(), targets, refine)
+    colour = correct_layers(case.alpha, case.albedo, case.geometry, replace(options, refine=refine),
+                            caster=SurfaceCaster(case.placed.mesh))
     return colour, time.perf_counter() - t0
 
 

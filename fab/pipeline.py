@@ -22,6 +22,7 @@ from fab.absorption import AirlightModel, compensate_absorption
 from fab.appearance.choose import DEFAULT_SHADOW_LEVELS, choose_compression
 from fab.appearance.correct import LookCorrection, correct_for_look
 from fab.appearance.lit import lit_fraction
+from fab.appearance.refine import RefineOptions, refine_over_views, refinement_views, view_targets
 from fab.colour import linear_to_srgb, to_uint8
 from fab.mesh import ColoredMesh
 from fab.placement import Placement, place_on_tile
@@ -70,6 +71,9 @@ class SurfaceOptions:
         Look corrections: the parameters chosen per stack by measurement on the model
         (:func:`fab.appearance.choose.choose_compression`) rather than taken as given, of
         ``"shadow_level"`` and ``"reference_layers"``.
+    refine : RefineOptions or None
+        Look corrections: refine the printed colours over a set of views across the cone
+        (:mod:`fab.appearance.refine`); None keeps the design-angle correction.
     """
 
     method: str = "mean-view"
@@ -83,6 +87,7 @@ class SurfaceOptions:
     look: LookCorrection = field(default_factory=LookCorrection)
     light_cone_rad: float | None = None
     measured: tuple = ("shadow_level", "reference_layers")
+    refine: RefineOptions | None = None
 
     def look_parameters(self) -> LookCorrection:
         """The look correction with this stack's switches and reference depth."""
@@ -113,6 +118,8 @@ class SurfaceOptions:
                     "light_cone_deg": None if self.light_cone_rad is None else math.degrees(self.light_cone_rad),
                     "lit_fraction": "cosine-weighted critical cone, every front layer at its own distance",
                     "gamut_mapping": "Oklab: hue and lightness kept, chroma given up first"}
+            if self.refine is not None:
+                look["refine"] = {**asdict(self.refine), "thetas_deg": list(self.refine.thetas_deg)}
             if "tried" in chosen:
                 look["tried"] = [{k: (round(v, 4) if isinstance(v, float) else v) for k, v in c.items()
                                   if k != "per_view"} for c in chosen["tried"]]
@@ -165,7 +172,7 @@ def place_surface(mesh: ColoredMesh, rotation: np.ndarray, tile, layers: int, re
 
 def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
                    plan: OcclusionPlan | None = None, seconds: dict | None = None,
-                   notes: dict | None = None) -> np.ndarray:
+                   notes: dict | None = None, caster=None) -> np.ndarray:
     """Apply the colour corrections to projected layers.
 
     Parameters
@@ -180,6 +187,8 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
     notes : dict, optional
         Filled in with what the look correction chose (``"look"``: the parameters used and
         every candidate measured).
+    caster : fab.raycast.SurfaceCaster, optional
+        The placed mesh, needed by the refinement over views (``options.refine``).
 
     Returns
     -------
@@ -215,6 +224,15 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
     elif notes is not None:
         notes["look"] = {"shadow_level": params.shadow_level, "reference_layers": params.reference_layers}
     t0 = time.perf_counter()
+    if options.refine is not None and caster is not None:
+        views = refinement_views(options.refine, math.degrees(geometry.theta_max_rad))
+        targets = view_targets(caster, alpha.shape[1:], geometry.pixel_pitch_mm, float(geometry.z_mm[0]), views)
+        seconds["refinement targets"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = refine_over_views(albedo, alpha, lit, geometry.z_mm, geometry.pixel_pitch_mm, options.airlight,
+                                params, targets, options.refine)
+        seconds["refinement"] = time.perf_counter() - t0
+        return out
     out = correct_for_look(albedo, alpha, lit, geometry.z_mm, options.airlight, params)
     seconds["look correction"] = time.perf_counter() - t0
     return out
@@ -253,7 +271,12 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
     proj = project(options.method, mesh_in_stack, geometry, options.projection, progress=progress, plan=plan)
     seconds = dict(proj.seconds)
     notes: dict = {}
-    colour = correct_layers(proj.alpha, proj.albedo, geometry, options, plan, seconds, notes)
+    caster = None
+    if options.refine is not None and options.corrections == "look":
+        from fab.raycast import SurfaceCaster
+
+        caster = SurfaceCaster(mesh_in_stack)
+    colour = correct_layers(proj.alpha, proj.albedo, geometry, options, plan, seconds, notes, caster)
     t0 = time.perf_counter()
     images = []
     for k in range(colour.shape[0]):

@@ -31,7 +31,7 @@ from fab.appearance.correct import LookCorrection, layer_box, print_for_look, ta
 from fab.appearance.lit import LitFraction
 from fab.evaluate import layer_offsets, overlap_slices
 
-__all__ = ["ViewTarget", "RefineOptions", "refine_over_views", "refinement_views"]
+__all__ = ["ViewTarget", "RefineOptions", "refine_over_views", "refinement_views", "view_targets"]
 
 
 @dataclass
@@ -84,6 +84,47 @@ def refinement_views(options: RefineOptions, theta_max_deg: float) -> list[tuple
         step = 360.0 / options.azimuths
         views += [(theta, (j + 0.5 * (i % 2)) * step % 360.0) for j in range(options.azimuths)]
     return views
+
+
+def view_targets(caster, shape: tuple[int, int], pitch_mm: float, z0_mm: float,
+                 views) -> list[ViewTarget]:
+    """The model seen from each (theta, phi) of ``views`` along the rays of the stack's views.
+
+    Output pixel (r, c) of a view is the ray through the front plane at that pixel's centre along
+    the view direction (:func:`fab.evaluate.view_direction`); the first surface hit, whatever
+    way it faces, is what a viewer sees there.
+
+    Parameters
+    ----------
+    caster : fab.raycast.SurfaceCaster
+        The placed mesh (stack millimetres).
+    shape : (H, W)
+    pitch_mm, z0_mm : float
+    views : sequence of (theta_deg, phi_deg)
+
+    Returns
+    -------
+    list of ViewTarget
+    """
+    from fab.mesh import sample_albedo
+
+    H, W = shape
+    lo = caster.mesh.vertices.min(axis=0)
+    cols, rows = np.meshgrid((np.arange(W) + 0.5) * pitch_mm, (np.arange(H) + 0.5) * pitch_mm)
+    out = []
+    for theta, phi in views:
+        th, ph = np.radians(theta), np.radians(phi)
+        d = np.array([np.sin(th) * np.cos(ph), np.sin(th) * np.sin(ph), np.cos(th)])
+        back = (max(z0_mm - lo[2], 0.0) + 1.0 + 0.01 * caster.diagonal) / d[2]
+        origins = np.stack([cols.ravel() - back * d[0], rows.ravel() - back * d[1],
+                            np.full(H * W, z0_mm - back * d[2])], axis=1)
+        hits = caster.first_hits(origins, np.broadcast_to(d, origins.shape))
+        albedo = np.zeros((H * W, 3), np.float32)
+        hit = hits.hit
+        if hit.any():
+            albedo[hit] = sample_albedo(caster.mesh, hits.face[hit], np.clip(hits.bary[hit], 0.0, 1.0))
+        out.append(ViewTarget(float(theta), float(phi), albedo.reshape(H, W, 3), hit.reshape(H, W)))
+    return out
 
 
 def refine_over_views(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm, pitch_mm: float,

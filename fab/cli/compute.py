@@ -67,6 +67,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="look corrections: the lit fraction down to which white still looks white; the "
                         "whole object is dimmed to it (default: chosen per stack by measurement on the "
                         "appearance model, see docs/method.md)")
+    p.add_argument("--refine", action="store_true",
+                   help="look corrections: choose the printed colours that best match the model over "
+                        "views across the cone (straight on, 20 and 35 deg at four azimuths) instead of "
+                        "at the design angle alone; slower (see docs/quality.md)")
     p.add_argument("--design-angle", type=float, dest="design_angle", metavar="DEG",
                    help="look corrections: view angle inside the medium the depth compensation is made "
                         f"for (default {LookCorrection().design_theta_deg:g})")
@@ -162,8 +166,8 @@ def _look_parameters(args: argparse.Namespace):
 
     given = {k: v for k, v in (("shadow_level", args.shadow_level), ("design_theta_deg", args.design_angle))
              if v is not None}
-    if given and args.corrections != "look":
-        raise ValueError("--shadow-level and --design-angle belong to --corrections look")
+    if (given or args.refine) and args.corrections != "look":
+        raise ValueError("--shadow-level, --design-angle and --refine belong to --corrections look")
     if args.shadow_level is not None and not 0.0 < args.shadow_level <= 1.0:
         raise ValueError(f"--shadow-level must be in (0, 1], got {args.shadow_level:g}")
     if args.design_angle is not None and not 0.0 <= args.design_angle < 90.0:
@@ -173,6 +177,7 @@ def _look_parameters(args: argparse.Namespace):
 
 def _run_surface(args: argparse.Namespace) -> int:
     from fab.absorption import AirlightModel
+    from fab.appearance.refine import RefineOptions
     from fab.exchange.mesh_files import MeshLoadError, load_mesh
     from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
     from fab.placement import ViewSpecError, parse_view
@@ -228,6 +233,7 @@ def _run_surface(args: argparse.Namespace) -> int:
         absorption=absorption, airlight=AirlightModel.from_profile(tile.airlight),
         compress_layers=3 if args.compress_layers is None else args.compress_layers, look=look,
         light_cone_rad=math.radians(tile.critical_angle_deg),
+        refine=RefineOptions() if args.refine else None,
         measured=tuple(name for name, given in (("shadow_level", args.shadow_level),
                                                 ("reference_layers", args.compress_layers))
                        if given is None))

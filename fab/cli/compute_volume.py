@@ -25,7 +25,8 @@ DEFAULT_TILE = "acrylic-100mm"
 #: Mesh-only options and their defaults: given with a volume they are an error, not ignored.
 _SURFACE_ONLY = {"method": "mean-view", "no_graphcut": False, "no_shadow_correction": False,
                  "no_absorption": False, "compress_layers": None, "default_colour": None,
-                 "bake": "none", "corrections": "look", "shadow_level": None, "design_angle": None}
+                 "bake": "none", "corrections": "look", "shadow_level": None, "design_angle": None,
+                 "refine": False}
 
 
 #: Volume-only options and their defaults: given with a mesh they are an error, not ignored.

@@ -163,3 +163,41 @@ def test_corrections_help_off_axis_too(judged):
     plain, corrected = judged
     for p, c in zip(plain[1:], corrected[1:]):
         assert c.errors.adapted_mean < p.errors.adapted_mean
+
+
+def test_refinement_targets_are_what_the_judge_sees(spot_path):
+    """The pipeline's own ray casting of the views (Embree scene of fab.raycast) against the
+    judge's (trimesh's intersector in fab.evaluate): same silhouettes, same colours."""
+    from fab.evaluate import render_mesh
+    from fab.raycast import SurfaceCaster
+    from fab.appearance.refine import view_targets
+    from fab.colour import srgb_to_linear
+    from testdata import placed
+
+    mesh, g, _ = placed(spot_path, "+x", 128)
+    views = [(0.0, 0.0), (35.0, 45.0), (20.0, 270.0)]
+    targets = view_targets(SurfaceCaster(mesh), (g.height_px, g.width_px), g.pixel_pitch_mm, 0.0, views)
+    for t in targets:
+        rgb, covered = render_mesh(mesh, g.height_px, g.width_px, g.pixel_pitch_mm, 0.0, t.theta_deg, t.phi_deg)
+        assert covered.sum() > 1000
+        assert np.mean(t.covered != covered) < 0.002
+        both = t.covered & covered
+        diff = np.abs(t.albedo[both] - srgb_to_linear(rgb[both])).max(axis=1)
+        assert np.percentile(diff, 99) < 0.02
+
+
+@pytest.mark.slow
+def test_compute_refine_writes_what_it_did(tmp_path, spot_path):
+    import json
+
+    from fab.cli import main
+
+    out = tmp_path / "spot"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "5", "--resolution", "96",
+                 "--view", "+x", "--refine", "--quiet"]) == 0
+    steps = json.loads((out / "stack.json").read_text())["steps"]
+    assert steps["corrections"] == "look" and steps["look"]["refine"]["azimuths"] == 4
+    assert steps["look"]["measured"] == ["shadow_level", "reference_layers"]
+    assert len(steps["look"]["tried"]) > 4
+    assert main(["compute", str(spot_path), "--out", str(tmp_path / "x"), "--corrections", "paper",
+                 "--refine", "--quiet"]) == 2
