@@ -40,7 +40,7 @@ def main(argv=None) -> int:
     p.add_argument("--printer", default="alps-md5500")
     p.add_argument("--resolution", type=int, default=1024, help="layer pixels on the long side")
     p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--out", default=str(ROOT / "docs" / "benchmarks_printing.md"))
+    p.add_argument("--out", required=True, help="markdown report to write (e.g. docs/benchmarks_printing.md)")
     args = p.parse_args(argv)
     tile, printer = load_tile(args.tile), load_printer(args.printer)
     with tempfile.TemporaryDirectory() as tmp:

@@ -63,7 +63,7 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--resolution", type=int, default=1024, help="layer pixels on the long side")
     p.add_argument("--repeat", type=int, default=3)
-    p.add_argument("--out", default=str(ROOT / "docs" / "benchmarks_flatbed.md"))
+    p.add_argument("--out", required=True, help="markdown report to write (e.g. docs/benchmarks_flatbed.md)")
     args = p.parse_args(argv)
     lines = ["# Benchmarks: flatbed printer paths (hot-folder TIFF, ESC/P2)", "",
              f"Measured by `benchmarks/bench_flatbed.py`; min and median of {args.repeat} runs.",

@@ -198,7 +198,7 @@ def main(argv=None) -> int:
     p.add_argument("--brute-sizes", type=int, nargs="+", default=[64, 128])
     p.add_argument("--n-theta", type=int, default=64)
     p.add_argument("--n-phi", type=int, default=256)
-    p.add_argument("--out", type=Path, default=ROOT / "docs/benchmarks.md")
+    p.add_argument("--out", type=Path, required=True, help="markdown report to write (e.g. docs/benchmarks.md)")
     args = p.parse_args(argv)
     L = args.layers
     runs = [(f"{args.mesh.name}, view {args.view}, mean-view (all corrections on)", args.mesh, args.view, "mean-view")]

@@ -178,7 +178,7 @@ def main(argv=None) -> int:
     ap.add_argument("--view", default="+z")
     ap.add_argument("--repeat", type=int, default=2)
     ap.add_argument("--gather-pixels", type=int, default=2000, dest="gather_pixels")
-    ap.add_argument("--out", default=str(ROOT / "docs" / "benchmarks_volume.md"))
+    ap.add_argument("--out", required=True, help="markdown report to write (e.g. docs/benchmarks_volume.md)")
     args = ap.parse_args(argv)
     if not Path(args.volume).exists():
         print(f"bench_volume: {args.volume} not found", file=sys.stderr)

@@ -184,29 +184,23 @@ def run_sweep(cases: list[Case]) -> list[str]:
     return out
 
 
-def main(argv=None) -> int:
-    p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--out", type=Path, required=True, help="markdown report to write")
-    p.add_argument("--resolution", type=int, nargs="+", default=[512])
-    p.add_argument("--meshes", nargs="+", default=None, help="names of MESHES to judge (default: all found)")
-    p.add_argument("--sweep", action="store_true", help="sweep the look correction's parameters")
-    args = p.parse_args(argv)
-    chosen = [m for m in MESHES if m[1].is_file() and (args.meshes is None or m[0] in args.meshes)]
-    lines = ["# Appearance of surface stacks", ""]
-    for res in args.resolution:
-        cases = []
+CONFIGS = ("none", "paper", "look 0.5/3", "look", "look+refine")
+
+
+def appearance_lines(resolutions, names=None) -> tuple[list[str], dict]:
+    """Markdown tables: every mesh found, at each resolution, under every correction of CONFIGS;
+    and the summaries, ``results[res][mesh][config]``."""
+    chosen = [m for m in MESHES if m[1].is_file() and (names is None or m[0] in names)]
+    lines, results = [], {}
+    for res in resolutions:
+        lines += [f"### {res} px", "", "| mesh | corrections | raw 0 / 30 / 40 | adapted | floor | added | "
+                  "added / uncorrected | hue p99 | s |", "|---|---|---|---|---|---|---|---|---:|"]
         for name, path, view in chosen:
             t0 = time.perf_counter()
-            cases.append(prepare(name, path, view, res))
+            case = prepare(name, path, view, res)
             log(f"{name} {res} px prepared in {time.perf_counter() - t0:.1f} s")
-        if args.sweep:
-            lines += [f"## Sweep of the look correction at {res} px", "", *run_sweep(cases), ""]
-            continue
-        lines += [f"## {res} px", "", "| mesh | corrections | raw 0 / 30 / 40 | adapted | floor | added | "
-                  "added / uncorrected | hue p99 | s |", "|---|---|---|---|---|---|---|---|---:|"]
-        for case in cases:
             plain = None
-            for label in ("none", "paper", "look 0.5/3", "look", "look+refine"):
+            for label in CONFIGS:
                 notes: dict = {}
                 if label == "look+refine":
                     colour, seconds = refined(case, options_for(case, "look"))
@@ -215,14 +209,55 @@ def main(argv=None) -> int:
                 else:
                     colour, seconds = corrected(case, options_for(case, label), notes)
                 s = summary(case, judge(case, colour))
+                s["seconds"] = seconds
+                results.setdefault(res, {}).setdefault(name, {})[label] = s
                 plain = s if plain is None else plain
                 ratio = [a / u if u > 0 else float("nan") for a, u in zip(s["added"], plain["added"])]
-                name = label if "look" not in notes else (
-                    f"look (measured: {notes['look']['shadow_level']:g}/{notes['look']['reference_layers']:g})")
-                lines.append(f"| {case.name} | {name} | {fmt(s['raw'])} | {fmt(s['adapted'])} | {fmt(s['floor'])} | "
-                             f"{fmt(s['added'])} | {fmt(ratio)} | {fmt(s['hue'], 1)} | {seconds:.1f} |")
+                shown = label if "look" not in notes else (
+                    f"look (measured: {notes['look']['shadow_level']:g} / {notes['look']['reference_layers']:g})")
+                lines.append(f"| {case.name} ({view}) | {shown} | {fmt(s['raw'])} | {fmt(s['adapted'])} | "
+                             f"{fmt(s['floor'])} | {fmt(s['added'])} | {fmt(ratio)} | {fmt(s['hue'], 1)} | "
+                             f"{seconds:.1f} |")
                 log(lines[-1])
         lines.append("")
+    return lines, results
+
+
+def verdict_lines(results: dict, res: int, config: str = "look") -> list[str]:
+    """The issue's targets at ``res`` px for ``config``, each stated as held or not, per mesh and
+    angle: the added error at most a third of the uncorrected one (or under 0.3) and at most 1.0;
+    hue p99 under 10 deg."""
+    out = []
+    for name, per in results.get(res, {}).items():
+        got, plain = per[config], per["none"]
+        cells = []
+        for i, theta in enumerate(THETAS):
+            a, u = got["added"][i], plain["added"][i]
+            ok = (a <= max(u / 3.0, 0.3)) and a <= 1.0
+            hue_ok = not (got["hue"][i] > 10.0)
+            cells.append(f"{theta:g} deg: added {a:.2f} vs uncorrected {u:.2f} "
+                         f"{'**holds**' if ok else '**does not hold**'}, hue p99 {got['hue'][i]:.1f} "
+                         f"{'(holds)' if hue_ok else '(does not hold)'}")
+        out.append(f"- {name}: " + "; ".join(cells) + ".")
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--out", type=Path, required=True, help="markdown report to write")
+    p.add_argument("--resolution", type=int, nargs="+", default=[512])
+    p.add_argument("--meshes", nargs="+", default=None, help="names of MESHES to judge (default: all found)")
+    p.add_argument("--sweep", action="store_true", help="sweep the look correction's parameters")
+    args = p.parse_args(argv)
+    lines = ["# Appearance of surface stacks", ""]
+    if args.sweep:
+        chosen = [m for m in MESHES if m[1].is_file() and (args.meshes is None or m[0] in args.meshes)]
+        for res in args.resolution:
+            cases = [prepare(name, path, view, res) for name, path, view in chosen]
+            lines += [f"## Sweep of the look correction at {res} px", "", *run_sweep(cases), ""]
+    else:
+        tables, results = appearance_lines(args.resolution, args.meshes)
+        lines += tables + ["## Against the targets", ""] + verdict_lines(results, args.resolution[0]) + [""]
     from fab.exchange.atomic import atomic_write_text
 
     atomic_write_text(args.out, "\n".join(lines) + "\n")

@@ -165,14 +165,48 @@ def verdict_lines(ratios, straight, per_view) -> list[str]:
                    f"{mv['ghost_max']:.2f}%, mean {mv['ghost_mean']:.2f}%.")
     return out + [""]
 
+def appearance_section(resolutions) -> list[str]:
+    """The appearance figures: how the stacks look through their glass under each correction."""
+    from quality_appearance import MESHES, appearance_lines, verdict_lines
+
+    tables, results = appearance_lines(resolutions)
+    meshes = ", ".join(f"{n} ({v})" for n, p, v in MESHES if p.is_file())
+    return [
+        "## Appearance: how the stack looks through its glass", "",
+        f"Measured by `benchmarks/quality_appearance.py` on every mesh found ({meshes}), 9 layers on "
+        "borosilicate-4in with its nominal airlight (A 0.5, sigma = beta = 0.0457/mm), mean-view projection "
+        "at its defaults. The look is the first-order model of DESIGN 4.8 (`fab.appearance`): each layer "
+        "lit by the room light inside the critical cone that gets past every layer in front at its own "
+        "distance, seen through the medium along the slanted path, black behind. Every correction is "
+        "applied to the same projected layers and rounded to 8 bits as a stack folder holds them.", "",
+        "- **raw**: mean CIEDE2000 of the look against the mesh albedo where both cover, per angle (mean "
+        "over phi 0/90/180/270 at 30 and 40 deg).",
+        "- **adapted**: the same after the per-channel gain and offset (linear RGB, least squares) that bring "
+        "the look closest to the albedo over the view.",
+        "- **floor**: raw CIEDE2000 of the *uncorrected* stack's printed colours in clear air: misregistration "
+        "alone, which no colour correction removes.",
+        "- **added**: adapted less the floor: what the medium and the light add.",
+        "- **hue p99**: 99th percentile of the adapted look's hue error (CIE LCh) against the colour each "
+        "stack pixel was meant to show, over pixels whose chroma is above 10.",
+        "- corrections: **none**; **paper** (divide by the flattened-occluder ambient occlusion, compress into "
+        "the fourth layer's range, clip); **look 0.5/3** (the look correction with a fixed shadow level 0.5 "
+        "and reference depth 3 layers); **look** (the default: shadow level and reference depth measured per "
+        "stack on the model, the values chosen in brackets); **look+refine** (`--refine`: refined over 9 "
+        "views at 0, 20 and 35 deg, which are not the views judged). s: seconds the corrections took.", "",
+        *tables, "### Against the issue's targets (512 px, default corrections)", "",
+        *verdict_lines(results, resolutions[0]), ""]
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--resolution", type=int, default=1024)
     p.add_argument("--layers", type=int, default=9)
     p.add_argument("--tile", default="borosilicate-4in")
-    p.add_argument("--out", type=Path, default=ROOT / "docs/quality.md")
+    p.add_argument("--out", type=Path, required=True, help="markdown report to write (e.g. docs/quality.md)")
     p.add_argument("--sweep", action="store_true", help="also sweep cut_weight and max_reach")
     p.add_argument("--sweep-resolution", type=int, default=512)
+    p.add_argument("--appearance", type=int, nargs="*", metavar="PX",
+                   help="also the appearance figures (benchmarks/quality_appearance.py) at these resolutions")
     args = p.parse_args(argv)
     spot = next((m for m in SPOT if m.is_file()), SPOT[-1])
     meshes = [("Spot", spot, "+x")] + ([("Bob", BOB, BOB_VIEW)] if BOB.is_file() else [])
@@ -241,6 +275,8 @@ def main(argv=None) -> int:
     lines += verdict_lines(ratios, straight, per_view) + tables + seam_section
     if args.sweep:
         lines += run_sweep(meshes, args)
+    if args.appearance:
+        lines += appearance_section(args.appearance)
     lines.append(f"\nRun time: {time.perf_counter() - t_start:.0f} s.")
     write_atomic(args.out, "\n".join(lines) + "\n")
     log(f"wrote {args.out}")

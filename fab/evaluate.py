@@ -294,7 +294,7 @@ def _ratio(num: int, den: int) -> float:
 
 def score_view(stack_rgba: np.ndarray, z_mm, pitch_mm: float, mesh_in_stack: ColoredMesh,
                theta_deg: float, phi_deg: float,
-               alpha_threshold: float = 0.5) -> tuple[ViewScore, dict]:
+               alpha_threshold: float = 0.5, min_band_px: int = 0) -> tuple[ViewScore, dict]:
     """Judge a stack from one direction against the mesh it approximates (DESIGN section 5).
 
     A crack is a pixel the mesh covers and the stack leaves see-through (alpha below
@@ -317,6 +317,9 @@ def score_view(stack_rgba: np.ndarray, z_mm, pitch_mm: float, mesh_in_stack: Col
         View direction inside the medium, degrees.
     alpha_threshold : float
         Stack alpha from which a pixel counts as covered.
+    min_band_px : int
+        Smallest band, pixels: 1 for layers area-averaged onto a coarser grid, where a silhouette
+        cell cut by the edge may fall either side of the threshold.
 
     Returns
     -------
@@ -333,7 +336,7 @@ def score_view(stack_rgba: np.ndarray, z_mm, pitch_mm: float, mesh_in_stack: Col
     mesh_rgb, covered = render_mesh(mesh_in_stack, h, w, pitch_mm, float(z[0]), theta_deg,
                                     phi_deg)
     spacing_px = float(np.mean(np.diff(z))) / pitch_mm if z.size > 1 else 0.0
-    band = band_px(spacing_px, theta_deg)
+    band = max(band_px(spacing_px, theta_deg), int(min_band_px))
     eroded, dilated = silhouette_bands(covered, band)
     shown = image[..., 3] >= alpha_threshold
     cracks = eroded & ~shown

@@ -160,7 +160,8 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
                                          theta, phi, model, room)
             look_img = linear_to_srgb(look)
             if mesh is not None:
-                score, im = evaluate.score_view(rgba, z, layers.pitch_mm, mesh, theta, phi)
+                score, im = evaluate.score_view(rgba, z, layers.pitch_mm, mesh, theta, phi,
+                                                min_band_px=1 if layers.factor > 1 else 0)
                 printed_img = preview.over_background(im["stack"], background)
                 mesh_img = preview.mesh_on_background(im["mesh"], im["covered"], background)
                 errors, _ = look_errors(look, srgb_to_linear(im["mesh"]), im["covered"] & (coverage >= 0.5))
@@ -203,7 +204,8 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
                            "bring the look closest to the mesh albedo over the view",
             },
             "alpha_threshold": 0.5,
-            "band": "ceil(0.5 * spacing_px * tan(theta)); silhouette eroded/dilated by a disc",
+            "band": "ceil(0.5 * spacing_px * tan(theta)), at least 1 px on a grid coarser than the "
+                    "print's; silhouette eroded/dilated by a disc",
             "views": rows,
         }
         atomic_write_text(out / "scores.json", json.dumps(report, indent=2, allow_nan=False) + "\n")

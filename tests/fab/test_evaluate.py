@@ -260,3 +260,15 @@ def test_score_stack_uses_model_to_stack_and_the_given_views():
     assert [(s.theta_deg, s.phi_deg) for s in scores] == [(0, 0), (30, 180)]
     assert all(s.cracks == 0 and s.ghosts == 0 for s in scores)
     assert len(ev.score_stack(stack, moved)) == 9
+
+
+def test_a_one_pixel_band_forgives_a_silhouette_one_cell_off():
+    """Layers averaged onto a coarser grid can put a silhouette cell either side of the 0.5
+    threshold: with min_band_px=1 a one-pixel shift is neither crack nor ghost, a two-pixel one
+    still counts."""
+    rgba, z, p, mesh = quad_case(0)
+    one = np.roll(rgba, 1, axis=2)
+    assert ev.score_view(one, z, p, mesh, 0, 0)[0].ghosts > 0
+    score, _ = ev.score_view(one, z, p, mesh, 0, 0, min_band_px=1)
+    assert score.band_px == 1 and score.cracks == 0 and score.ghosts == 0
+    assert ev.score_view(np.roll(rgba, 2, axis=2), z, p, mesh, 0, 0, min_band_px=1)[0].ghosts > 0
