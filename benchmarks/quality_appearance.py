@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from fab.absorption import AirlightModel
-from fab.appearance.lit import lit_fraction
+from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
 from fab.appearance.look import Room
 from fab.appearance.refine import RefineOptions
 from fab.appearance.score import MeshView, ViewLook, mesh_views, score_looks
@@ -89,7 +89,7 @@ def prepare(name: str, path: Path, view: str, resolution: int, layers: int = 9,
     seconds = {"projection": time.perf_counter() - t0}
     cone = math.radians(tile.critical_angle_deg)
     t0 = time.perf_counter()
-    lit = lit_fraction(proj.alpha, g.z_mm, g.pixel_pitch_mm, cone).resampled()
+    lit = lit_fraction(proj.alpha, g.z_mm, g.pixel_pitch_mm, cone).with_fill(INTER_REFLECTION_FILL).resampled()
     seconds["lit fraction"] = time.perf_counter() - t0
     meshes = mesh_views(placed.mesh, (g.height_px, g.width_px), g.pixel_pitch_mm, float(g.z_mm[0]), VIEWS)
     plain = encode_decode(proj.albedo, proj.alpha)
@@ -194,7 +194,7 @@ def appearance_lines(resolutions, names=None) -> tuple[list[str], dict]:
     lines, results = [], {}
     for res in resolutions:
         lines += [f"### {res} px", "", "| mesh | corrections | raw 0 / 30 / 40 | adapted | floor | added | "
-                  "added / uncorrected | hue p99 | s |", "|---|---|---|---|---|---|---|---|---:|"]
+                  "added / uncorrected | hue p99 |", "|---|---|---|---|---|---|---|---|"]
         for name, path, view in chosen:
             t0 = time.perf_counter()
             case = prepare(name, path, view, res)
@@ -216,8 +216,7 @@ def appearance_lines(resolutions, names=None) -> tuple[list[str], dict]:
                 shown = label if "look" not in notes else (
                     f"look (measured: {notes['look']['shadow_level']:g} / {notes['look']['reference_layers']:g})")
                 lines.append(f"| {case.name} ({view}) | {shown} | {fmt(s['raw'])} | {fmt(s['adapted'])} | "
-                             f"{fmt(s['floor'])} | {fmt(s['added'])} | {fmt(ratio)} | {fmt(s['hue'], 1)} | "
-                             f"{seconds:.1f} |")
+                             f"{fmt(s['floor'])} | {fmt(s['added'])} | {fmt(ratio)} | {fmt(s['hue'], 1)} |")
                 log(lines[-1])
         lines.append("")
     return lines, results

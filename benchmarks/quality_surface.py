@@ -192,7 +192,7 @@ def appearance_section(resolutions) -> list[str]:
         "the fourth layer's range, clip); **look 0.5/3** (the look correction with a fixed shadow level 0.5 "
         "and reference depth 3 layers); **look** (the default: shadow level and reference depth measured per "
         "stack on the model, the values chosen in brackets); **look+refine** (`--refine`: refined over 9 "
-        "views at 0, 20 and 35 deg, which are not the views judged). s: seconds the corrections took.", "",
+        "views at 0, 20 and 35 deg, which are not the views judged). Their cost is in docs/benchmarks.md.", "",
         *tables, "### Against the issue's targets (512 px, default corrections)", "",
         *verdict_lines(results, resolutions[0]), ""]
 

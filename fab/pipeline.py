@@ -21,7 +21,7 @@ import numpy as np
 from fab.absorption import AirlightModel, compensate_absorption
 from fab.appearance.choose import DEFAULT_SHADOW_LEVELS, choose_compression
 from fab.appearance.correct import LookCorrection, correct_for_look
-from fab.appearance.lit import lit_fraction
+from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
 from fab.appearance.refine import RefineOptions, refine_over_views, refinement_views, view_targets
 from fab.colour import linear_to_srgb, to_uint8
 from fab.mesh import ColoredMesh
@@ -117,6 +117,7 @@ class SurfaceOptions:
                     "measured": list(self.measured),
                     "light_cone_deg": None if self.light_cone_rad is None else math.degrees(self.light_cone_rad),
                     "lit_fraction": "cosine-weighted critical cone, every front layer at its own distance",
+                    "inter_reflection_fill": INTER_REFLECTION_FILL,
                     "gamut_mapping": "Oklab: hue and lightness kept, chroma given up first"}
             if self.refine is not None:
                 look["refine"] = {**asdict(self.refine), "thetas_deg": list(self.refine.thetas_deg)}
@@ -208,7 +209,7 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
     if options.shadow_correction and alpha.shape[0] > 1:
         t0 = time.perf_counter()
         cone = geometry.theta_max_rad if options.light_cone_rad is None else options.light_cone_rad
-        lit = lit_fraction(alpha, geometry.z_mm, geometry.pixel_pitch_mm, cone)
+        lit = lit_fraction(alpha, geometry.z_mm, geometry.pixel_pitch_mm, cone).with_fill(INTER_REFLECTION_FILL)
         seconds["lit fraction"] = time.perf_counter() - t0
     params = options.look_parameters()
     if options.measured:

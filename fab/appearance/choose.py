@@ -21,7 +21,7 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.appearance.correct import LookCorrection, correct_for_look
 from fab.appearance.judge import look_errors
-from fab.appearance.lit import LitFraction
+from fab.appearance.lit import LitFraction  # noqa: F401  (type of ``lit``)
 from fab.appearance.look import render_look
 from fab.area_resample import area_resize
 from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
@@ -109,7 +109,7 @@ def choose_compression(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
     colour, a, factor = _coarse(albedo, alpha, grid_px)
     L, h, w = a.shape
     pitch = float(pitch_mm) * factor
-    coarse_lit = None if lit is None else LitFraction(lit.coarse, (h, w), lit.directions)
+    coarse_lit = None if lit is None else lit.on_grid(h, w)
     lit_img = coarse_lit.resampled() if coarse_lit is not None else np.ones_like(a)
     levels = tuple(shadow_levels) if base.shadows else (base.shadow_level,)
     refs = tuple(references if references is not None else reference_candidates(L)) if base.medium \

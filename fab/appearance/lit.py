@@ -34,13 +34,20 @@ from scipy import sparse
 from fab.appearance.cone import sunflower_offsets
 from fab.area_resample import area_resize
 
-__all__ = ["LitFraction", "lit_fraction", "DEFAULT_DIRECTIONS", "DEFAULT_PX_PER_SPACING"]
+__all__ = ["LitFraction", "lit_fraction", "DEFAULT_DIRECTIONS", "DEFAULT_PX_PER_SPACING",
+           "INTER_REFLECTION_FILL"]
 
 #: Directions of the fixed sample set, and working-grid cells per layer spacing. Against the brute
 #: force on Spot and Bob at 512 px, the 95th percentile of the error over printed pixels is
 #: 0.005 (0.007 with 8 cells per spacing, 0.008 with 640 directions); see docs/appearance.md.
 DEFAULT_DIRECTIONS = 1024
 DEFAULT_PX_PER_SPACING = 12.0
+#: Share of the shadow that light reflected between the layers fills in: the lit fraction a
+#: viewer's layer receives is ``fill + (1 - fill) E`` with E the first-order integral. Measured
+#: against a Mitsuba 3 path tracing of Spot's 9-tile stack (docs/appearance_pathtrace.md): 0.15
+#: with printed colours in front of a white underbase (0.23 for white ink throughout); the term
+#: cuts the rms error of E from 0.125 to 0.06.
+INTER_REFLECTION_FILL = 0.15
 
 Progress = Callable[[str, int, int], None]
 
@@ -74,11 +81,25 @@ class LitFraction:
         Print grid the stack was given on.
     directions : int
         Directions in the sample set.
+    fill : float
+        Inter-reflection fill (:data:`INTER_REFLECTION_FILL`): what :meth:`layer` returns is
+        ``fill + (1 - fill) * coarse``; 0 is the first-order integral alone.
     """
 
     coarse: np.ndarray
     shape: tuple[int, int]
     directions: int
+    fill: float = 0.0
+
+    def with_fill(self, fill: float = INTER_REFLECTION_FILL) -> "LitFraction":
+        """The same lit fraction with an inter-reflection fill (0 <= fill < 1)."""
+        if not 0.0 <= fill < 1.0:
+            raise ValueError(f"inter-reflection fill must be in [0, 1), got {fill}")
+        return LitFraction(self.coarse, self.shape, self.directions, float(fill))
+
+    def on_grid(self, height: int, width: int) -> "LitFraction":
+        """The same lit fraction, read by :meth:`layer` onto (height, width) by default."""
+        return LitFraction(self.coarse, (int(height), int(width)), self.directions, self.fill)
 
     @property
     def n_layers(self) -> int:
@@ -104,8 +125,10 @@ class LitFraction:
         height = self.shape[0] if height is None else int(height)
         width = self.shape[1] if width is None else int(width)
         wy, wx = self._weights(height, width)
-        out = wy @ (wx @ self.coarse[k].T).T
-        return np.clip(np.asarray(out, np.float32), 0.0, 1.0)
+        out = np.clip(np.asarray(wy @ (wx @ self.coarse[k].T).T, np.float32), 0.0, 1.0)
+        if self.fill:
+            out = np.float32(self.fill) + np.float32(1.0 - self.fill) * out
+        return out
 
     def resampled(self, height: int | None = None, width: int | None = None) -> np.ndarray:
         """(L, height, width) float32: every layer on one grid (default: the print grid)."""

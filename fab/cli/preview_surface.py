@@ -105,7 +105,7 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     """The preview of a ``kind = "surface"`` stack; returns the exit code."""
     from fab import evaluate, preview
     from fab.appearance.judge import look_errors
-    from fab.appearance.lit import lit_fraction
+    from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
     from fab.appearance.look import Room, render_look
     from fab.appearance.stack_look import look_layers, printed_rgba, tile_airlight, tile_light_cone_rad
     from fab.cli.preview import find_source, nan_to_none, png_bytes, u8, view_name
@@ -142,8 +142,8 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     h, w = layers.shape
     rgba = printed_rgba(layers)
     z = np.asarray(stack.z_mm, np.float64)
-    lit = lit_fraction(layers.alpha, z, layers.pitch_mm, tile_light_cone_rad(stack.tile, stack.theta_max_deg)) \
-        if len(z) > 1 else None
+    lit = lit_fraction(layers.alpha, z, layers.pitch_mm, tile_light_cone_rad(stack.tile, stack.theta_max_deg)
+                       ).with_fill(INTER_REFLECTION_FILL) if len(z) > 1 else None
     lit_img = lit.resampled(h, w) if lit is not None else np.ones_like(layers.alpha)
     say(f"  layers on a {w} x {h} grid ({layers.pitch_mm * 1000:.0f} um cells), lit fraction: "
         f"{time.perf_counter() - started:.1f} s")
@@ -196,8 +196,10 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
             "mesh_note": note if mesh is None else None,
             "preview_px": [h, w], "preview_pitch_mm": layers.pitch_mm,
             "look": {
-                "model": "DESIGN 4.8 first order: lit fraction inside the critical cone from every "
-                         "front layer, airlight model along the slanted path, background behind",
+                "model": "DESIGN 4.8: lit fraction inside the critical cone from every front layer, "
+                         "plus the inter-reflection fill, airlight model along the slanted path, "
+                         "background behind",
+                "inter_reflection_fill": INTER_REFLECTION_FILL,
                 "room_light": room.light.tolist(), "background_linear": room.background.tolist(),
                 "airlight": None if model is None else {k: np.asarray(v).tolist() for k, v in asdict(model).items()},
                 "adapted": "after the per-channel gain and offset (linear RGB, least squares) that "

@@ -143,7 +143,7 @@ def judged(request, spot_path):
         rgba = np.stack(result.images)
         colour = srgb_to_linear(from_uint8(rgba[..., :3]))
         alpha = from_uint8(rgba[..., 3])
-        lit = lit_fraction(alpha, g.z_mm, g.pixel_pitch_mm, cone).resampled()
+        lit = lit_fraction(alpha, g.z_mm, g.pixel_pitch_mm, cone).with_fill().resampled()
         intended = result.projection.albedo
         out.append(score_looks(colour, alpha, lit, g.z_mm, g.pixel_pitch_mm, meshes, model, intended=intended))
     return out

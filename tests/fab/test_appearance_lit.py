@@ -148,3 +148,15 @@ def test_bad_arguments_are_refused():
         lit_fraction(np.zeros((2, 4, 4)), [1.0, 0.0], 0.1, CONE)
     with pytest.raises(ValueError, match="refractive index"):
         critical_angle_rad(0.9)
+
+
+def test_inter_reflection_fill_lifts_shadows_and_leaves_full_light():
+    alpha = np.zeros((2, 60, 60), np.float32)
+    alpha[0, :, :30] = 1.0
+    plain = lit_fraction(alpha, [0.0, 3.0], 0.25, CONE)
+    filled = plain.with_fill(0.2)
+    a, b = plain.layer(1), filled.layer(1)
+    np.testing.assert_allclose(b, 0.2 + 0.8 * a, atol=1e-6)
+    assert b.min() >= 0.2 - 1e-6 and np.allclose(filled.layer(0), 1.0)
+    with pytest.raises(ValueError, match="fill"):
+        plain.with_fill(1.0)
