@@ -7,17 +7,23 @@ white *is* the filter: with ``t`` the sRGB encoding of ``T``,
     alpha = 1 - min(t_R, t_G, t_B),    colour = 1 - (1 - t) / alpha    (white where alpha = 0)
 
 so that ``1 - alpha * (1 - colour) == t``. Clear glass is alpha 0, the darkest channel sets the
-alpha, and any viewer that shows the PNG over white shows the tile on a light box. The flatbed
+alpha (rounded *up* to 8 bits, so that the darkest channel can still reach its value: rounded
+down, it could not, and faint ink would vanish), every colour is rounded to nearest, and any
+viewer that shows the PNG over white shows the tile on a light box. The flatbed
 print planner renders a layer exactly this way (``1 - coverage * (1 - colour)``), so a volume
 tile printed with no white ink reproduces ``t``. The manifest names this encoding
 (:data:`ENCODING`).
+
+Precision: optical density is binned to within 0.05 % of itself and carried as 16-bit ``t``
+until the 8-bit rounding, which leaves each channel's ``t`` within ``alpha / 510``. On the
+example volumes the total optical density of a stack comes back within 5e-5 of the float
+projection, 95 % of the layer pixels that absorb at least 1 % of the light within 0.3 % and
+95 % of the straight-on rays within 0.4 % (``tests/fab/test_volume_encoding.py``).
 """
 
 from __future__ import annotations
 
 import numpy as np
-
-from fab.colour import linear_to_srgb
 
 __all__ = ["ENCODING", "transmittance_to_rgba", "rgba_to_transmittance", "optical_density_to_rgba",
            "OD_CEILING"]
@@ -25,57 +31,87 @@ __all__ = ["ENCODING", "transmittance_to_rgba", "rgba_to_transmittance", "optica
 #: How volume layer images are to be read; stored in the manifest.
 ENCODING = {
     "name": "transmittance-over-white",
-    "rgb": "sRGB colour, alpha = 1 - min over channels of sRGB-encoded transmittance",
+    "rgb": "sRGB colour, alpha = 1 - min over channels of sRGB-encoded transmittance, rounded up",
     "decode": "t = 1 - alpha * (1 - rgb) (sRGB-encoded), T = sRGB-decoded t (linear transmittance)",
     "transmittance": "T = 10 ** -OD per channel, linear light, white backlight",
 }
 
 
-#: sRGB-encoded transmittance is carried between the steps as a 12-bit integer (16 times
-#: finer than the 8-bit images), so that every step is a table look-up.
-_T_BITS = 12
+#: sRGB-encoded transmittance is carried between the steps as a 16-bit integer ``t16``
+#: (``t = t16 / 65535``), 257 times finer than the 8-bit images, so that the faintest ink keeps
+#: its value until the last rounding.
+_T_BITS = 16
 _T_MAX = (1 << _T_BITS) - 1
+#: Bins of the linear-transmittance input of :func:`transmittance_to_rgba`.
 _IN_BINS = 1 << 16
 #: Optical densities above this transmit less than 1e-4: black in 8-bit sRGB.
 OD_CEILING = 4.0
+#: Optical density is looked up by its float32 bit pattern with this many mantissa bits kept
+#: (rounded): a relative step of 2^-10, so every density is binned to within 0.05 % of itself,
+#: from the faintest to the darkest.
+_OD_MANTISSA_BITS = 10
+_OD_SHIFT = 23 - _OD_MANTISSA_BITS
+
+
+def _srgb_encode(linear: np.ndarray) -> np.ndarray:
+    """IEC 61966-2-1 encoding in float64 (exact: the tables below are built once)."""
+    c = np.clip(np.asarray(linear, np.float64), 0.0, 1.0)
+    return np.where(c <= 0.0031308, 12.92 * c, 1.055 * c ** (1 / 2.4) - 0.055)
+
+
+def _srgb_decode(encoded: np.ndarray) -> np.ndarray:
+    c = np.asarray(encoded, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def _to_t16(linear: np.ndarray) -> np.ndarray:
+    return np.rint(_srgb_encode(linear) * _T_MAX).astype(np.uint16)
 
 
 def _build_tables():
-    t = np.arange(_T_MAX + 1, dtype=np.float64) / _T_MAX
-    alpha8 = np.rint((1.0 - t) * 255.0).astype(np.uint8)       # alpha from the darkest channel
-    a = np.arange(256, dtype=np.float64)[:, None] / 255.0
-    with np.errstate(divide="ignore", invalid="ignore"):
-        colour = np.where(a > 0, 1.0 - (1.0 - t[None, :]) / a, 1.0)
-    colour8 = np.clip(np.rint(colour * 255.0), 0, 255).astype(np.uint8)   # (256 alpha, 4096 t)
+    deficit = _T_MAX - np.arange(_T_MAX + 1, dtype=np.int64)          # 65535 * (1 - t)
+    # alpha is rounded UP from the darkest channel's 1 - t, so that the darkest channel can
+    # still reach its value (colour 0) and no pixel loses absorbance to the rounding
+    alpha8 = ((deficit * 255 + _T_MAX - 1) // _T_MAX).astype(np.uint8)
+    # colour8 = 255 - deficit * (65025 / 65535) / alpha8: this factor per alpha (0: no ink)
+    a = np.arange(256, dtype=np.float64)
+    with np.errstate(divide="ignore"):
+        per_alpha = np.where(a > 0, (255.0 * 255.0 / _T_MAX) / a, 0.0).astype(np.float32)
     x = np.arange(256, dtype=np.float64) / 255.0
     decoded = 1.0 - x[:, None] * (1.0 - x[None, :])                  # (alpha, colour) -> t
-    linear = np.where(decoded <= 0.04045, decoded / 12.92, ((decoded + 0.055) / 1.055) ** 2.4)
-    return alpha8, colour8, linear.astype(np.float32).ravel()
+    linear = _srgb_decode(decoded).astype(np.float32).ravel()
+    top = int(np.float32(OD_CEILING).view(np.uint32)) + (1 << (_OD_SHIFT - 1))
+    bits = (np.arange((top >> _OD_SHIFT) + 1, dtype=np.uint32) << np.uint32(_OD_SHIFT))
+    od_to_t = _to_t16(np.power(10.0, -bits.view(np.float32).astype(np.float64)))
+    linear_to_t = _to_t16(np.arange(_IN_BINS, dtype=np.float64) / (_IN_BINS - 1))
+    return alpha8, per_alpha, linear, od_to_t, linear_to_t
 
 
-_ALPHA8, _COLOUR8, _DECODE = _build_tables()
-_LINEAR_TO_T = np.rint(linear_to_srgb(np.arange(_IN_BINS, dtype=np.float32) / (_IN_BINS - 1))
-                       * _T_MAX).astype(np.uint16)
-_OD_TO_T = np.rint(linear_to_srgb(np.power(10.0, -np.arange(_IN_BINS) * (OD_CEILING / (_IN_BINS - 1)))
-                                  .astype(np.float32)) * _T_MAX).astype(np.uint16)
+_ALPHA8, _PER_ALPHA, _DECODE, _OD_TO_T, _LINEAR_TO_T = _build_tables()
 
 
-def _encode_t(t12: list[np.ndarray]) -> np.ndarray:
-    """Three (H, W) uint16 planes of 12-bit sRGB transmittance -> (H, W, 4) uint8 RGBA."""
-    darkest = np.minimum(np.minimum(t12[0], t12[1]), t12[2])
+def _encode_t(t16: list[np.ndarray]) -> np.ndarray:
+    """Three (H, W) uint16 planes of 16-bit sRGB transmittance -> (H, W, 4) uint8 RGBA.
+
+    ``alpha = ceil(255 (1 - min t))``; each channel's colour is rounded to nearest, so decoding
+    gives every channel's ``t`` to within ``alpha / 510``.
+    """
+    darkest = np.minimum(np.minimum(t16[0], t16[1]), t16[2])
     out = np.empty(darkest.shape + (4,), np.uint8)
     alpha8 = _ALPHA8[darkest]
     out[..., 3] = alpha8
-    row = alpha8.astype(np.int32) * (_T_MAX + 1)
-    table = _COLOUR8.ravel()
+    scale = _PER_ALPHA[alpha8]
     for c in range(3):
-        out[..., c] = table[row + t12[c]]
+        x = np.subtract(np.float32(_T_MAX), t16[c], dtype=np.float32)
+        x *= scale
+        np.subtract(np.float32(255.5), x, out=x)   # x <= 255: alpha covers every channel
+        out[..., c] = x                       # truncation of x + 0.5: nearest
     return out
 
 
 def _planes(values: np.ndarray, scale: float, table: np.ndarray) -> list[np.ndarray]:
-    """Each channel plane through ``table`` after binning ``values * scale`` (any memory
-    layout: a channel-planar view costs no reshuffle)."""
+    """Each channel plane of linear transmittance through ``table`` after binning
+    ``values * scale`` (any memory layout: a channel-planar view costs no reshuffle)."""
     values = np.asarray(values)
     if values.shape[-1] != 3:
         raise ValueError(f"expected (..., 3) values, got {values.shape}")
@@ -85,6 +121,20 @@ def _planes(values: np.ndarray, scale: float, table: np.ndarray) -> list[np.ndar
         np.clip(x, 0.0, _IN_BINS - 1, out=x)
         x += np.float32(0.5)
         out.append(table[x.astype(np.int32)])
+    return out
+
+
+def _od_planes(od: np.ndarray) -> list[np.ndarray]:
+    """Each channel plane of optical density through :data:`_OD_TO_T`, indexed by the float32
+    bits of the density (negative and NaN taken as 0, above :data:`OD_CEILING` as the ceiling)."""
+    out = []
+    for c in range(3):
+        x = np.fmax(od[..., c], np.float32(0.0), dtype=np.float32)
+        np.fmin(x, np.float32(OD_CEILING), out=x)
+        bits = x.view(np.uint32)
+        bits += np.uint32(1 << (_OD_SHIFT - 1))
+        bits >>= np.uint32(_OD_SHIFT)
+        out.append(_OD_TO_T[bits])
     return out
 
 
@@ -114,7 +164,7 @@ def optical_density_to_rgba(optical_density: np.ndarray) -> np.ndarray:
     out[..., 3] = 0
     if rows.size:
         box = (slice(rows[0], rows[-1] + 1), slice(cols[0], cols[-1] + 1))
-        out[box] = _encode_t(_planes(od[box], (_IN_BINS - 1) / OD_CEILING, _OD_TO_T))
+        out[box] = _encode_t(_od_planes(od[box]))
     return out
 
 
