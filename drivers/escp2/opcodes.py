@@ -13,17 +13,26 @@ Multi-byte numbers are little-endian. A parameter layout is a :mod:`struct` form
 forms); the first one listed is the one the encoder writes.
 
 Remote mode (``ESC(R 08 00 00 "REMOTE1"``) holds remote commands: two ASCII letters + n16 +
-params, up to the exit ``1B 00 00 00``.
+params, up to the exit ``1B 00 00 00``. Every remote command has that shape, so a reader skips
+the ones it does not know (real streams carry ``IR EX PP MI PH IK``, whose meaning the spec does
+not give); likewise an ``ESC ( c`` command it does not know, such as ``ESC(m``, is skipped by
+its n16 in the setup section.
 
 Units (as written by :mod:`drivers.escp2.encoder`): ``ESC(U`` 5-byte form ``page, vertical,
 horizontal`` divisors and ``base`` = 1440, so a unit is ``divisor / base`` inch and a resolution
 ``base / divisor`` dpi. ``ESC(V``/``ESC(v`` count vertical units (dots at ``dpi_y``),
 ``ESC($`` horizontal units (dots at ``dpi_x``), ``(C``/``(c``/``(S`` page units.
 
-Values the spec names but does not give (``(i``, ``ESC U``, ``(s``, ``(e`` sizes, ``SN``
-parameters) are profile values; the encoder's defaults are placeholders. **White**: the spec
-knows no white channel code (gutenprint defines none; UV/DTG RIPs keep it secret), so it is not
-in :data:`COLOR_CODES`: it is always passed in by the caller and is **unverified**.
+``(D r v h``: a band row is ``v / r`` inch below the one before it (the head's nozzle pitch,
+or the raster pitch under printer weave ``(i 01``), a band pixel ``h / r`` inch right of the one
+before it.
+
+Values the spec names but does not give (``ESC U``, ``(s``, ``SN`` parameters) are profile
+values; the encoder's defaults are placeholders. **White**: the spec knows no white channel code
+(gutenprint defines none; UV/DTG RIPs keep it secret), so it is not in :data:`COLOR_CODES`: it
+is always passed in by the caller and is **unverified**. The profiles' placeholder 0x40 is a
+byte real drivers already use (:data:`ALTERNATE_COLOR_CODES`: black on subchannel 4, the
+R1800's K).
 """
 
 from __future__ import annotations
@@ -34,8 +43,9 @@ from dataclasses import dataclass
 __all__ = [
     "ESC", "CR", "FF", "PRE_INIT", "REMOTE_EXIT", "REMOTE_ENTER_PARAMS", "BASE_UNIT",
     "RASTER_UNIT", "Command", "COMMANDS", "BY_NAME", "BY_PREFIX", "SETUP_ORDER", "RASTER_SECTION",
-    "RemoteCommand", "REMOTE_COMMANDS", "REMOTE_BY_NAME", "COLOR_CODES", "INK_ORDER", "WHITE",
-    "COMPRESSION_PACKBITS", "command_bytes", "remote_bytes", "remote_block",
+    "SETUP_COMMANDS", "RemoteCommand", "REMOTE_COMMANDS", "REMOTE_BY_NAME", "COLOR_CODES",
+    "ALTERNATE_COLOR_CODES", "INK_ORDER", "WHITE", "COMPRESSION_PACKBITS", "MICROWEAVE_OFF",
+    "MICROWEAVE_ON", "VARIABLE_DOT_SIZES", "command_bytes", "remote_bytes", "remote_block",
 ]
 
 ESC = 0x1B
@@ -52,6 +62,11 @@ BASE_UNIT = 1440
 RASTER_UNIT = 14400
 #: ``ESC i`` comp byte: each row PackBits-encoded, rows concatenated. The only one in the subset.
 COMPRESSION_PACKBITS = 1
+#: ``(i`` values: no printer weave (the host places every row) and printer weave (the printer
+#: weaves the rows itself and takes 1-line bands: the Pro 4880 stream).
+MICROWEAVE_OFF, MICROWEAVE_ON = 0, 1
+#: ``(e 00 size`` values Gutenprint sends for variable (2-bit) dots.
+VARIABLE_DOT_SIZES = (0x10, 0x11, 0x12)
 #: Ink name of the white plane; its colour byte is the caller's ``white_code`` (unverified).
 WHITE = "white"
 
@@ -110,7 +125,8 @@ COMMANDS: tuple[Command, ...] = (
     Command("page_length", b"\x1b(C", ("<I", "<H"), doc="page length, page units"),
     Command("page_format", b"\x1b(c", ("<II", "<HH"), doc="top, bottom margins, page units"),
     Command("paper_dimensions", b"\x1b(S", ("<II", "<HH"), doc="width, length, page units"),
-    Command("raster_resolution", b"\x1b(D", ("<HBB",), doc="14400, v, h (1/14400\" pitches)"),
+    Command("raster_resolution", b"\x1b(D", ("<HBB",),
+            doc="r (14400 or 28800), v, h: band row and pixel pitches v/r, h/r inch"),
     Command("vertical_relative", b"\x1b(v", ("<i", "<h"), doc="move down, vertical units"),
     Command("vertical_absolute", b"\x1b(V", ("<I", "<H"),
             doc="from the top margin, vertical units"),
@@ -125,11 +141,13 @@ BY_NAME: dict[str, Command] = {c.name: c for c in COMMANDS}
 #: Lookup by prefix (the tokenizer's index).
 BY_PREFIX: dict[bytes, Command] = {c.prefix: c for c in COMMANDS}
 
-#: The setup commands in the spec's order (each at most once, after remote mode).
+#: The setup commands in the order the encoder writes them (the spec's).
 SETUP_ORDER: tuple[str, ...] = (
     "graphics", "units", "colour_mode", "microweave", "direction", "print_speed", "dot_size",
     "page_length", "page_format", "paper_dimensions", "raster_resolution",
 )
+#: Every setup command (a reader takes them in any order, each at most once).
+SETUP_COMMANDS: frozenset[str] = frozenset(SETUP_ORDER)
 #: Commands of the raster section (between the setup and FF).
 RASTER_SECTION: frozenset[str] = frozenset(
     {"vertical_relative", "vertical_absolute", "horizontal_absolute", "raster", "cr"})
@@ -158,6 +176,7 @@ REMOTE_COMMANDS: tuple[RemoteCommand, ...] = (
     RemoteCommand("CH", None, "head cleaning"),
     RemoteCommand("NC", None, "nozzle check"),
     RemoteCommand("IQ", None, "ink levels query"),
+    RemoteCommand("JE", ("<B",), "end of job (JE 01 00 00; last of the closing remote block)"),
 )
 REMOTE_BY_NAME: dict[str, RemoteCommand] = {c.name: c for c in REMOTE_COMMANDS}
 
@@ -165,6 +184,12 @@ REMOTE_BY_NAME: dict[str, RemoteCommand] = {c.name: c for c in REMOTE_COMMANDS}
 COLOR_CODES: dict[str, int] = {
     "black": 0x00, "magenta": 0x01, "cyan": 0x02, "yellow": 0x04,
     "light-black": 0x10, "light-magenta": 0x11, "light-cyan": 0x12, "red": 0x07,
+    "blue": 0x08, "light-light-black": 0x30,
+}
+#: Further bytes real drivers send for an ink of :data:`COLOR_CODES` (read, never written):
+#: byte -> (ink, where it is used). A white code equal to one of them is legal but hazardous.
+ALTERNATE_COLOR_CODES: dict[int, tuple[str, str]] = {
+    0x40: ("black", "black on subchannel 4, the Epson R1800's K in Gutenprint's streams"),
 }
 #: Order of the colour planes inside a band (white goes before or after all of them).
 INK_ORDER: tuple[str, ...] = tuple(COLOR_CODES)

@@ -35,6 +35,8 @@ INK_TRANSMITTANCE: dict[str, tuple[float, float, float]] = {
     "light-magenta": (0.95, 0.55, 0.80),
     "yellow": (0.95, 0.90, 0.08),
     "red": (0.90, 0.15, 0.08),
+    "blue": (0.12, 0.10, 0.85),
+    "light-light-black": (0.75, 0.75, 0.75),
 }
 #: Nominal linear reflectance of the white ink under the colour inks.
 WHITE_REFLECTANCE = 0.9

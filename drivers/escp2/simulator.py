@@ -13,13 +13,16 @@ after its ``FF``, or, when it opened remote mode, at the exit of the remote bloc
 ``ESC @`` (spec "End: 0C, ESC @, remote LD, exit"). A remote block outside any job (cleaning,
 nozzle check...) is executed: logged in :attr:`SimulatedEscp2.remote_log`, not a job. Bytes that
 do not tokenize make a rejected job that runs to the next ``0C 1B 40`` (plus a complete remote
-trailer right behind it).
+block right behind it, whatever it holds). Remote commands and ``ESC ( c`` setup commands the
+decoder does not know are skipped by their length (real drivers send ``IR EX PP MI PH IK`` and
+``ESC(m``) and named in the ledger line's ``skipped``.
 
 A complete job is decoded (:func:`~drivers.escp2.decoder.decode_job` with the simulator's
 ``white_code``, unverified like every white code); one that does not decode goes to
 :attr:`~SimulatedEscp2.rejected` with the error. A decoded job appends one JSON line to
 ``out/printed.jsonl`` (flushed and fsynced, the "it printed" fact, same format as the ALPS
-ledger plus ``model`` and ``dpi``), is rendered (:func:`~drivers.escp2.render.render_printed`,
+ledger plus ``model``, ``dpi``, ``skipped`` and ``notes``, the decoder's
+:attr:`~drivers.escp2.decoder.DecodedEscp2.skipped_names` and ``notes``), is rendered (:func:`~drivers.escp2.render.render_printed`,
 cropped to the inked bounding box) and appended to :attr:`~SimulatedEscp2.printed`; the render
 goes to ``out/job-NNN-printed.png`` (temp file, fsync, rename).
 
@@ -53,17 +56,16 @@ from drivers.alps.simulator import LEDGER_NAME, read_ledger
 from drivers.sim_support import append_jsonl, parse_faults, write_png_atomic
 
 from .decoder import DecodedEscp2, Escp2DecodeError, colour_names, decode_job, next_token
-from .opcodes import command_bytes, remote_block, remote_bytes
+from .opcodes import command_bytes
 from .render import render_printed
 
 __all__ = ["SimulatedEscp2", "Escp2PrintRecord", "Escp2RejectedJob", "FAULTS", "LEDGER_NAME",
-           "read_ledger", "END_SEQUENCE", "REMOTE_TRAILER", "is_escp2_model"]
+           "read_ledger", "END_SEQUENCE", "is_escp2_model"]
 
 FAULTS = ("cable_pulled", "stall", "reject")
 #: ``FF ESC @``: the bytes after which a job without remote mode ends.
 END_SEQUENCE = command_bytes("ff") + command_bytes("reset")
-#: The closing remote block the encoder sends (used to resynchronise after garbage).
-REMOTE_TRAILER = remote_block(remote_bytes("LD"))
+_REMOTE_ENTER = command_bytes("remote_enter")
 
 
 def is_escp2_model(model: str) -> bool:
@@ -113,6 +115,25 @@ def _inked_box(decoded: DecodedEscp2) -> tuple[int, int, int, int] | None:
     if rows.size == 0:
         return None
     return int(rows[0]), int(cols[0]), int(rows[-1] - rows[0] + 1), int(cols[-1] - cols[0] + 1)
+
+
+def _remote_block_end(buf: bytearray, start: int) -> int | None:
+    """End of the complete remote block at ``start`` (``start`` when none is there, or when what
+    is there does not parse); None while the bytes so far may be the start of one."""
+    head = bytes(buf[start:start + len(_REMOTE_ENTER)])
+    if not head or not _REMOTE_ENTER.startswith(head):
+        return start
+    if len(head) < len(_REMOTE_ENTER):
+        return None
+    i = start + len(_REMOTE_ENTER)
+    while True:
+        try:
+            t = next_token(buf, i, remote=True)
+        except Escp2DecodeError as exc:
+            return None if exc.truncated else start
+        i += t.length
+        if t.name == "remote_exit":
+            return i
 
 
 class _Framer:
@@ -178,12 +199,10 @@ class _Framer:
             self.search = max(self.search, len(buf) - len(END_SEQUENCE) + 1)
             return None
         end = at + len(END_SEQUENCE)
-        rest = bytes(buf[end:end + len(REMOTE_TRAILER)])
-        if rest == REMOTE_TRAILER:
-            end += len(REMOTE_TRAILER)
-        elif rest and len(rest) < len(REMOTE_TRAILER) and REMOTE_TRAILER.startswith(rest):
-            return None                        # the trailer may be arriving
-        return "bad", end, str(self.error)
+        trailer = _remote_block_end(buf, end)
+        if trailer is None:
+            return None                        # a remote block may be arriving
+        return "bad", trailer, str(self.error)
 
 
 class SimulatedEscp2:
@@ -385,4 +404,5 @@ class SimulatedEscp2:
             "utc": datetime.now(timezone.utc).strftime("%Y-%m-%dT%H:%M:%S.%fZ"),
             "index": record.index, "bytes": len(record.data),
             "inks": list(dict.fromkeys(b.ink for b in d.bands)), "outcome": "printed",
-            "model": self.model, "dpi": [d.dpi_x, d.dpi_y]})
+            "model": self.model, "dpi": [d.dpi_x, d.dpi_y], "skipped": d.skipped_names,
+            "notes": d.notes})

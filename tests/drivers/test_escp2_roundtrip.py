@@ -187,6 +187,36 @@ def test_empty_job_decodes_without_bands():
     assert d.planes == {} and d.bits is None and d.bands == []
 
 
+REMOTE_IR = b"\x1b(R\x08\x00\x00REMOTE1" + b"IR\x02\x00\x00\x03" + b"\x1b\x00\x00\x00"
+D_720 = b"\x1b(D\x04\x00\x40\x38\x14\x14"                       # 14400, 20, 20: 1/720"
+
+
+@pytest.mark.parametrize("edit, skipped", [
+    ((b"\x1b@\x1b(G", b"\x1b@\x1b@\x1b(G"), []),                    # ESC @ twice at the start
+    ((b"\x1b@\x1b(G", b"\x1b@" + REMOTE_IR + b"\x1b(G"), ["remote:IR"]),
+    ((b"\x1b(S\x08\x00" + le32(7) + le32(2),
+      b"\x1b(S\x08\x00" + le32(7) + le32(2) + b"\x1b(m\x01\x00\x03"), ["ESC(m"]),
+    ((b"\x1b(S", D_720 + b"\x1b(C\x04\x00" + le32(2) + b"\x1b(S"), []),   # (D before (C
+])
+def test_what_real_drivers_send_decodes_the_same(edit, skipped):
+    old, new = edit
+    job = TINY_JOB.replace(old, new, 1)
+    if b"REMOTE1" in job:                               # a job that opened remote mode closes it
+        job += REMOTE_IR
+    d = decode_job(job)
+    np.testing.assert_array_equal(d.planes["cyan"], decode_job(TINY_JOB).planes["cyan"])
+    assert d.skipped_names == skipped
+    for c in d.skipped:                                 # each named where it starts
+        assert job[c.offset:].startswith(b"IR" if c.name == "remote:IR" else b"\x1b(m")
+
+
+@pytest.mark.parametrize("code, ink", [(0x08, "blue"), (0x30, "light-light-black"),
+                                       (0x40, "black")])
+def test_colour_bytes_real_drivers_send(code, ink):
+    d = decode_job(TINY_JOB.replace(b"\x1bi\x02", b"\x1bi" + bytes([code])))
+    assert list(d.planes) == [ink] and d.bands[0].color == code
+
+
 def test_decoder_reads_the_other_layouts():
     """1-byte ESC(U (1/3600" units) and 2-byte (C/(S/(V forms, from the spec's syntax."""
     job = (b"\x1b@\x1b(G\x01\x00\x01" + b"\x1b(U\x01\x00\x05"          # 3600 / 5 = 720 dpi
@@ -211,10 +241,13 @@ def test_unknown_byte_is_named_with_its_offset():
 
 
 def test_unknown_command_and_bad_length():
-    bad = TINY_JOB.replace(b"\x1b(V", b"\x1b(Z")
-    with pytest.raises(Escp2DecodeError, match=r"unknown command 1b 28 5a") as info:
+    bad = TINY_JOB.replace(TINY_RASTER, TINY_RASTER + b"\x1b(Z\x01\x00\x00")
+    with pytest.raises(Escp2DecodeError, match=r"unknown command 1b 28 5a .*raster section"
+                       ) as info:
         decode_job(bad)
-    assert info.value.offset == offset_of(TINY_JOB, b"\x1b(V")
+    assert info.value.offset == offset_of(TINY_JOB, TINY_RASTER) + len(TINY_RASTER)
+    with pytest.raises(Escp2DecodeError, match=r"unknown command 1b 51 .*not length-prefixed"):
+        decode_job(TINY_JOB.replace(b"\x1b(G", b"\x1bQ\x1b(G"))
     with pytest.raises(Escp2DecodeError, match=r"graphics: n16 = 2, expected 1"):
         decode_job(TINY_JOB.replace(b"\x1b(G\x01\x00\x01", b"\x1b(G\x02\x00\x01\x00"))
     with pytest.raises(Escp2DecodeError, match=r"graphics: parameters 02, expected 01"):
@@ -242,25 +275,28 @@ def test_packbits_overrun_names_the_control_byte():
 
 
 def test_unknown_colour_byte_is_named_unless_it_is_the_white_code():
-    job = TINY_JOB.replace(b"\x1bi\x02", b"\x1bi\x40")
-    with pytest.raises(Escp2DecodeError, match="unknown colour byte 0x40") as info:
+    job = TINY_JOB.replace(b"\x1bi\x02", b"\x1bi\x41")
+    with pytest.raises(Escp2DecodeError, match="unknown colour byte 0x41") as info:
         decode_job(job)
     assert info.value.offset == offset_of(job, b"\x1bi")
-    assert list(decode_job(job, white_code=0x40).planes) == ["white"]
+    assert list(decode_job(job, white_code=0x41).planes) == ["white"]
+    assert decode_job(job, white_code=0x41).notes == []
     with pytest.raises(ValueError, match="already the colour byte of 'cyan'"):
         decode_job(TINY_JOB, white_code=COLOR_CODES["cyan"])
 
 
 @pytest.mark.parametrize("edit, match", [
-    ((b"\x1b(G\x01\x00\x01\x1b(U\x05\x00\x02\x02\x02\xa0\x05",
-      b"\x1b(U\x05\x00\x02\x02\x02\xa0\x05\x1b(G\x01\x00\x01"), "out of order"),
+    ((b"\x1b(G\x01\x00\x01", b"\x1b(G\x01\x00\x01\x1b(G\x01\x00\x01"),
+     r"graphics repeated \(first at offset 2\)"),
     ((b"\x1b(S\x08\x00" + le32(7), b"\x1b(S\x08\x00" + le32(5)), "outside the page"),
     ((b"\x0c\x1b@", b"\x0c\x1b@\x0d"), "after the end of the job"),
     ((b"\x1bi\x02\x01", b"\x1bi\x02\x00"), "compression 0"),
     ((b"\x1bi\x02\x01\x02", b"\x1bi\x02\x01\x03"), "bits = 3"),
     ((b"\x1b@\x1b(G", b"\x1b(G"), "starts with the pre-init or ESC @"),
-    ((b"\x1b@\x1b(G", b"\x1b@\x1b(R\x08\x00\x00REMOTE1XX\x00\x00\x1b\x00\x00\x00\x1b(G"),
-     "unknown remote command 'XX'"),
+    ((b"\x1b@\x1b(G", b"\x1b@\x1b(R\x08\x00\x00REMOTE1xx\x00\x00\x1b\x00\x00\x00\x1b(G"),
+     "expected two capital letters"),
+    ((b"\x1b(S", b"\x1b@\x1b(S"), "reset not allowed in the setup section"),
+    ((b"\x1b(G\x01", b"\x1b(G\x02"), r"graphics: n16 = 2, expected 1"),
     ((b"\x1b(S\x08\x00", b"\x1b(R\x08\x00\x00REMOTE1LD\x00\x00\x1b\x00\x00\x00\x1b(S\x08\x00"),
      "remote mode only after ESC @ and before ESC[(]G"),
 ])

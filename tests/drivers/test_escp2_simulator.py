@@ -129,7 +129,7 @@ def test_undecodable_job_is_rejected_and_the_next_one_prints():
     sim = SimulatedEscp2(white_code=WHITE_CODE, render=False)
     good = encode_job(make_job(4))
     bad = bytearray(good)
-    at = bad.index(b"\x1b(V")
+    at = bad.index(b"\x1b(v")                                  # in the raster section
     bad[at + 2] = ord("Z")                                     # unknown ESC ( Z
     sim.host_write(bytes(bad) + good)
     assert len(sim.rejected) == 1 and len(sim.printed) == 1
