@@ -430,9 +430,10 @@ class _Reader:
             self.enter_remote(t)
         elif not t.known:
             if self.phase != "setup":
-                raise self.error(t, f"unknown command {bytes(self.data[t.offset:t.offset + 3]).hex(' ')} "
-                                    f"({t.name}) in the {self.phase} section: unknown commands "
-                                    "are skipped only in the setup (here one may move the head)")
+                head = bytes(self.data[t.offset:t.offset + 3]).hex(" ")
+                raise self.error(t, f"unknown command {head} ({t.name}) in the {self.phase} "
+                                    "section: unknown commands are skipped only in the setup "
+                                    "(here one may move the head)")
             self.skipped.append(SkippedCommand(t.name, t.offset, t.payload))
         elif self.phase == "start":
             if t.name == "pre_init" and not self.pre_init and t.offset == 0:

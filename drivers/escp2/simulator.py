@@ -21,10 +21,11 @@ A complete job is decoded (:func:`~drivers.escp2.decoder.decode_job` with the si
 ``white_code``, unverified like every white code); one that does not decode goes to
 :attr:`~SimulatedEscp2.rejected` with the error. A decoded job appends one JSON line to
 ``out/printed.jsonl`` (flushed and fsynced, the "it printed" fact, same format as the ALPS
-ledger plus ``model``, ``dpi``, ``skipped`` and ``notes``, the decoder's
-:attr:`~drivers.escp2.decoder.DecodedEscp2.skipped_names` and ``notes``), is rendered (:func:`~drivers.escp2.render.render_printed`,
-cropped to the inked bounding box) and appended to :attr:`~SimulatedEscp2.printed`; the render
-goes to ``out/job-NNN-printed.png`` (temp file, fsync, rename).
+ledger plus ``model``, ``dpi``, ``skipped`` and ``notes``: the decoder's
+:attr:`~drivers.escp2.decoder.DecodedEscp2.skipped_names` and ``notes``), is rendered
+(:func:`~drivers.escp2.render.render_printed`, cropped to the inked bounding box) and appended
+to :attr:`~SimulatedEscp2.printed`; the render goes to ``out/job-NNN-printed.png`` (temp file,
+fsync, rename).
 
 Faults (``fault=`` one name or several, comma-separated):
 

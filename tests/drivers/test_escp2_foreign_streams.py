@@ -78,7 +78,8 @@ class Stream:
     def __init__(self, name: str, data: bytes, planes: dict, shape, dpi, pitches, weave,
                  skipped, top=0):
         self.name, self.data, self.planes, self.shape = name, data, planes, shape
-        self.dpi, self.pitches, self.weave, self.skipped, self.top = dpi, pitches, weave, skipped, top
+        self.dpi, self.pitches, self.weave = dpi, pitches, weave
+        self.skipped, self.top = skipped, top
 
 
 def truth(rng, inks, rows: int, cols: int) -> dict[str, np.ndarray]:
