@@ -9,7 +9,8 @@ shaded, so it is measured per stack: each candidate pair is applied to the layer
 grid, the printed colours are rounded to 8 bits as a stack folder stores them, and the look is
 judged on the model from a few views against the colour every pixel was meant to show (adapted
 CIEDE2000: what the medium and the light add, with misregistration left out). The pair with the
-smallest weighted error wins.
+smallest weighted error on a coarse grid of pairs is then compared with its neighbours (halfway to
+the next shadow levels, one layer deeper and shallower), and the best of all wins.
 """
 
 from __future__ import annotations
@@ -103,7 +104,7 @@ def choose_compression(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
     -------
     best : LookCorrection
     tried : list of Candidate
-        Every candidate, in the order tried.
+        Every candidate, in the order tried (the grid, then the neighbours of its best).
     """
     z = np.asarray(z_mm, np.float64)
     colour, a, factor = _coarse(albedo, alpha, grid_px)
@@ -118,19 +119,39 @@ def choose_compression(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
     ones = np.ones_like(a)
     intended = [render_look(colour, a, ones, z, pitch, t, p, None)[0] for t, p, _ in views]
     weights = np.array([wt for _, _, wt in views], np.float64)
-    tried = []
+    tried: list[Candidate] = []
+
+    def measure(level: float, ref: float) -> Candidate:
+        known = next((c for c in tried if c.shadow_level == level and c.reference_layers == ref), None)
+        if known is not None:
+            return known
+        params = replace(base, shadow_level=float(level), reference_layers=float(ref))
+        K = correct_for_look(colour, a, coarse_lit, z, model, params)
+        K = srgb_to_linear(from_uint8(to_uint8(linear_to_srgb(K))))  # as the stack stores it
+        per_view = []
+        for (t, p, _), want in zip(views, intended):
+            look, coverage = render_look(K, a, lit_img, z, pitch, t, p, medium)
+            mask = coverage >= 0.5
+            errors, _ = look_errors(look, want, mask, hue=False, raw=False) if mask.any() else (None, None)
+            per_view.append(0.0 if errors is None else float(errors.adapted_mean))
+        tried.append(Candidate(float(level), float(ref), float(np.dot(weights, per_view) / weights.sum()),
+                               per_view))
+        return tried[-1]
+
     for level in levels:
         for ref in refs:
-            params = replace(base, shadow_level=float(level), reference_layers=float(ref))
-            K = correct_for_look(colour, a, coarse_lit, z, model, params)
-            K = srgb_to_linear(from_uint8(to_uint8(linear_to_srgb(K))))  # as the stack stores it
-            per_view = []
-            for (t, p, _), want in zip(views, intended):
-                look, coverage = render_look(K, a, lit_img, z, pitch, t, p, medium)
-                mask = coverage >= 0.5
-                errors, _ = look_errors(look, want, mask, hue=False, raw=False) if mask.any() else (None, None)
-                per_view.append(0.0 if errors is None else float(errors.adapted_mean))
-            error = float(np.dot(weights, per_view) / weights.sum())
-            tried.append(Candidate(float(level), float(ref), error, per_view))
+            measure(level, ref)
+    # then the neighbours of the best pair: halfway to the next levels, one layer either side
+    best = min(tried, key=lambda c: c.error)
+    if len(levels) > 1:
+        ordered = sorted(levels)
+        i = ordered.index(best.shadow_level)
+        for j in (i - 1, i + 1):
+            if 0 <= j < len(ordered):
+                measure(round(0.5 * (ordered[i] + ordered[j]), 4), best.reference_layers)
+    if len(refs) > 1:
+        for ref in (best.reference_layers - 1.0, best.reference_layers + 1.0):
+            if 0.0 <= ref <= max(L - 1, 0) and not any(c.reference_layers == ref for c in tried):
+                measure(best.shadow_level, ref)
     best = min(tried, key=lambda c: c.error)
     return replace(base, shadow_level=best.shadow_level, reference_layers=best.reference_layers), tried
