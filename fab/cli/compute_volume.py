@@ -180,18 +180,22 @@ def run(args: argparse.Namespace) -> int:
             transfer = dataclasses.replace(transfer, density_od_per_mm=None)
         elif args.density is not None:
             transfer = transfer.with_density(args.density)
-        for warning in volume.warnings:
-            progress.warn(warning)
+        warnings = list(volume.warnings)      # said once the volume is known to be usable
         if transfer.units != volume.units:
             names = {"HU": "Hounsfield units", "value": "arbitrary units"}
-            progress.warn(f"transfer function {transfer.name} has its window in "
-                          f"{names.get(transfer.units, transfer.units)} but {args.mesh} is in "
-                          f"{names.get(volume.units, volume.units)}: check --window")
-        prepared = prepare_volume(volume.data, volume.index_to_world, transfer, rotation, tile,
-                                  options)
+            warnings.append(f"transfer function {transfer.name} has its window in "
+                            f"{names.get(transfer.units, transfer.units)} but {args.mesh} is in "
+                            f"{names.get(volume.units, volume.units)}: check --window")
+        try:
+            prepared = prepare_volume(volume.data, volume.index_to_world, transfer, rotation,
+                                      tile, options)
+        except ValueError as exc:               # TransferError too: say which volume
+            raise ValueError(f"{args.mesh}: {exc}") from None
     except (ProfileError, ViewSpecError, VolumeLoadError, TransferError, ValueError) as exc:
         print(f"multilayer compute: error: {exc}", file=sys.stderr)
         return 2
+    for warning in warnings:
+        progress.warn(warning)
     p, tf = prepared.placement, prepared.transfer
     if p.grid.tilt_deg > 0.5:
         progress.warn(f"{args.mesh}: the voxel grid is tilted {p.grid.tilt_deg:.1f} deg from the "

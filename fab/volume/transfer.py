@@ -269,8 +269,8 @@ class TransferFunction:
         """Fill an automatic window from the data.
 
         The window spans ``percentiles`` of the finite voxel values strictly greater than the
-        volume's minimum (the background; all values if none are greater). If the two
-        percentiles coincide the width is 1. Exact up to 2 M such voxels; above that, from a
+        volume's minimum (the background). If the two percentiles coincide the width is 1. A
+        constant volume (no value above the minimum) has nothing that absorbs and is refused. Exact up to 2 M such voxels; above that, from a
         fixed-seed random sample of 2 M of them (the same volume always gives the same window).
 
         Parameters
@@ -282,6 +282,11 @@ class TransferFunction:
         -------
         TransferFunction
             A copy with ``window`` set (unchanged copy if it was already set).
+
+        Raises
+        ------
+        TransferError
+            No finite values, or every value the same ("nothing in the volume absorbs").
         """
         if self.window is not None:
             return replace(self)
@@ -292,7 +297,10 @@ class TransferFunction:
             _fail(self.source, "window", "cannot be resolved automatically: no finite values")
         fg = flat[flat > flat.min()]
         if fg.size == 0:
-            fg = flat
+            _fail(self.source, "window", f"nothing in the volume absorbs: every voxel has the "
+                                         f"value {float(flat[0]):g}, so an automatic window has "
+                                         "nothing to span (give --window LEVEL,WIDTH to print "
+                                         "a uniform block)")
         if fg.size > _MAX_SAMPLE:
             fg = fg[np.random.default_rng(_SAMPLE_SEED).integers(0, fg.size, _MAX_SAMPLE)]
         lo, hi = (float(x) for x in np.percentile(fg, self.percentiles))

@@ -7,6 +7,7 @@ import math
 
 import numpy as np
 import pytest
+import tifffile
 from scipy import ndimage
 
 from fab.cli import main
@@ -107,6 +108,30 @@ def test_bad_volume_input_is_a_clear_error_and_writes_nothing(tmp_path, capsys, 
     for word in words:
         assert word in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("make, words", [
+    (lambda p: np.save(p.with_suffix(".npy"), np.zeros((6, 8, 8), np.float32)),
+     ["nothing in the volume absorbs", "every voxel has the value 0"]),
+    (lambda p: np.save(p.with_suffix(".npy"), np.full((6, 8, 8), 40, np.int16)),
+     ["nothing in the volume absorbs", "value 40"]),
+    (lambda p: tifffile.imwrite(p.with_suffix(".tif"), np.arange(64, dtype=np.uint8).reshape(8, 8),
+                                photometric="minisblack"),
+     ["one 8 x 8 image", "not a volume"]),
+])
+def test_volumes_that_cannot_make_a_stack_are_refused_in_one_line(tmp_path, capsys, make, words):
+    """An all-zero volume printed a solid grey block (its automatic window was width 1 around 0);
+    a single-page TIFF made 17 identical layers stretched 51 x in depth."""
+    make(tmp_path / "vol")
+    path = next(tmp_path.glob("vol.*"))
+    out = tmp_path / "stack"
+    code = main(["compute", str(path), "--out", str(out), "--quiet", "--resolution", "32"])
+    err = capsys.readouterr().err
+    lines = err.splitlines()            # the reader's warnings too are left unsaid
+    assert code == 2 and len(lines) == 1 and str(path) in lines[0], err
+    for word in words:
+        assert word in lines[0]
+    assert not out.exists() and sorted(p.name for p in tmp_path.iterdir()) == [path.name]
 
 
 def test_an_unreadable_dicom_file_names_the_file(tmp_path, capsys):

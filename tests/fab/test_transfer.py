@@ -173,7 +173,11 @@ def test_auto_window_excludes_the_minimum_and_handles_degenerate_data():
     assert (w.level - w.width / 2, w.level + w.width / 2) == pytest.approx((lo, hi))
     # percentiles coincide: width 1 centred on the value
     assert tf.resolve_window(np.r_[np.zeros(10), np.full(500, 7.0)]).window == Window(7.0, 1.0)
-    assert tf.resolve_window(np.full((4, 4), 3.0)).window == Window(3.0, 1.0)   # all background
+    # a constant volume (all background) has nothing to window: a solid block was printed
+    for value in (0.0, 3.0):
+        with pytest.raises(TransferError, match="nothing in the volume absorbs: every voxel has "
+                                                f"the value {value:g}"):
+            tf.resolve_window(np.full((4, 4), value))
     # NaN voxels are ignored
     w = tf.resolve_window(np.r_[vol, np.nan]).window
     assert (w.level - w.width / 2, w.level + w.width / 2) == pytest.approx((lo, hi))

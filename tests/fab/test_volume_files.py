@@ -239,6 +239,24 @@ def test_tiff_folder_natural_order(tmp_path):
     assert message.startswith(str(folder / "slice12.tif"))
 
 
+def test_a_single_2d_tiff_is_not_a_volume(tmp_path):
+    """One image would fill every layer with the same picture, stretched to the stack's depth."""
+    tifffile.imwrite(tmp_path / "page.tif", np.arange(20, dtype=np.uint16).reshape(4, 5),
+                     photometric="minisblack")
+    assert len(tifffile.TiffFile(tmp_path / "page.tif").pages) == 1     # the file's own count
+    assert_error(tmp_path / "page.tif", "one 5 x 4 image", "not a volume", "at least 2 slices")
+    tifffile.imwrite(tmp_path / "ij.tif", np.zeros((1, 4, 5), np.uint8), imagej=True)
+    assert_error(tmp_path / "ij.tif", "not a volume")
+    folder = tmp_path / "one"
+    folder.mkdir()
+    tifffile.imwrite(folder / "slice1.tif", np.zeros((4, 5), np.uint8))
+    assert_error(folder, "one .tif file (slice1.tif)", "not a volume")
+    tifffile.imwrite(folder / "slice2.tif", np.ones((4, 5), np.uint8))
+    assert load_volume(folder).shape == (2, 4, 5)
+    tifffile.imwrite(tmp_path / "two.tif", np.zeros((2, 4, 5), np.uint8), photometric="minisblack")
+    assert load_volume(tmp_path / "two.tif").shape == (2, 4, 5)
+
+
 # ------------------------------------------------------------------ NumPy
 def test_npy(tmp_path):
     array = np.arange(2 * 3 * 4, dtype=np.int16).reshape(2, 3, 4) - 5

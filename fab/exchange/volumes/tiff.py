@@ -30,6 +30,12 @@ _DEFAULT_DPI = (72.0, 96.0)  # what image software writes when nobody set a reso
 _CHANNEL_AXES = {"S": "samples per pixel", "C": "channels", "E": "lambda/excitation channels"}
 
 
+def _single_image(path: Path, what: str):
+    """A single 2-D image is not a volume: it would fill every layer with the same picture."""
+    return fail(path, f"{what}: a single 2-D image, not a volume; a TIFF volume needs at least "
+                      "2 slices (a multi-page TIFF or ImageJ stack, or a folder of .tif slices)")
+
+
 def _open_error(path: Path, exc: Exception):
     return fail(path, f"cannot be read as TIFF ({type(exc).__name__}: {exc})")
 
@@ -159,7 +165,8 @@ def _reading(path: Path, data: np.ndarray, spacing: list[float | None], info: di
 
 
 def read_tiff(path: Path) -> Reading:
-    """Read a single- or multi-page TIFF as a (Z, Y, X) stack (raises VolumeLoadError)."""
+    """Read a multi-page TIFF as a (Z, Y, X) stack (raises VolumeLoadError, also for a single
+    2-D image)."""
     try:
         with tifffile.TiffFile(path) as tif:
             notes: list[str] = []
@@ -172,8 +179,10 @@ def read_tiff(path: Path) -> Reading:
         raise _open_error(path, exc) from exc
     if data.dtype.kind not in "biuf":
         raise fail(path, f"unsupported sample type {data.dtype}")
+    if data.shape[0] < 2:
+        raise _single_image(path, f"holds one {data.shape[2]} x {data.shape[1]} image")
     info.update({"dtype_in_file": str(data.dtype), "n_slices": int(data.shape[0]),
-                 "imagej": imagej, "slice_axis": slice_axis or "(single image)", "n_files": 1})
+                 "imagej": imagej, "slice_axis": slice_axis, "n_files": 1})
     reading = _reading(path, data, spacing, info)
     reading.warnings.extend(notes)
     return reading
@@ -185,6 +194,8 @@ def read_tiff_folder(folder: Path) -> Reading:
                     and p.name.lower().endswith(TIFF_SUFFIXES)), key=lambda p: natural_key(p.name))
     if not files:
         raise fail(folder, "no .tif/.tiff files in this folder")
+    if len(files) < 2:
+        raise _single_image(folder, f"holds one .tif file ({files[0].name})")
     data = spacing = info = None
     for k, path in enumerate(files):
         try:
