@@ -36,7 +36,7 @@ from drivers.alps.job import AlpsJob, Pass
 from drivers.alps.opcodes import CASSETTE_BARCODE, SELECT_CODE, TransferMode
 from drivers.raster import sheet
 from drivers.raster.halftone import halftone as do_halftone
-from drivers.raster.separation import separate
+from drivers.raster.separation import separate_uint8
 
 __all__ = ["LayerPlan", "plan_layer", "pass_inks", "COLOUR_ORDER"]
 
@@ -148,9 +148,10 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
     mask = sheet.resample_nearest(ink, pixel_pitch_mm, shape, dpi, fill=False)
     tile_planes: dict[str, np.ndarray] = {}
     if inks and mask.any():
-        stack = np.zeros(ink.shape + (len(inks),), np.float32)     # separated where ink is
-        cov = separate(rgba[ink][:, :3] / 255.0, inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
-        stack[ink] = np.stack([cov[i] for i in inks], axis=-1)
+        # each distinct colour is separated once; the coverage is kept where there is ink
+        cov = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
+        stack = np.where(ink[..., None], np.stack([cov[i] for i in inks], axis=-1),
+                         np.float32(0))
         dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, dpi, valid=ink)
         for k, name in enumerate(inks):
             seed = 1000 * layer_index + SELECT_CODE[name]
@@ -162,7 +163,7 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
 
     marks = sheet.marks_plane(layout, f"layer {layer_index}  {tile.id}",
                               registration=bool(printer.registration_marks))
-    planes = {name: sheet.place(p, layout) | marks for name, p in tile_planes.items()}
+    planes = {name: sheet.place(p, layout, marks) for name, p in tile_planes.items()}
     order = pass_inks(printer, mirror)
     passes = [Pass(name, planes[name]) for name in order]
 
@@ -175,5 +176,5 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
                   passes=passes,
                   transfer_mode=TransferMode.MULTI_PLANE if multi else TransferMode.COLOUR_PLANE,
                   cassettes=[CASSETTE_BARCODE[i] for i in distinct] if multi else [])
-    coverage = {name: float(p.mean()) for name, p in tile_planes.items()}
+    coverage = {name: np.count_nonzero(p) / p.size for name, p in tile_planes.items()}
     return LayerPlan(job, planes, layout.tile_box, coverage, layout, select_codes)

@@ -19,6 +19,7 @@ the layer label under the tile, rendered with PIL's default font.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -137,15 +138,45 @@ def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int
         i0 = np.floor(u).astype(np.int64)
         i1 = np.minimum(i0 + 1, v.shape[axis] - 1)
         f = (u - i0).astype(np.float32).reshape((-1,) + (1,) * (out.ndim - 1 - axis))
-        out = np.take(out, i0, axis) * (1 - f) + np.take(out, i1, axis) * f
-    return out.astype(np.float32)
+        near, far = np.take(out, i0, axis), np.take(out, i1, axis)
+        near *= 1 - f                      # in place: near * (1 - f) + far * f, float32
+        far *= f
+        near += far
+        out = near
+    return out.astype(np.float32, copy=False)
+
+
+#: Chokes up to this radius (dots) erode by shifted ANDs; wider ones use a distance transform.
+_SHIFT_CHOKE_MAX = 16
+
+
+def _erode_disk(box: np.ndarray, r: int) -> np.ndarray:
+    """Erode a bool array by the disk ``dy**2 + dx**2 <= r**2`` (outside = False) by shifts.
+
+    The disk is the union, over its rows ``dy``, of horizontal segments of half-width
+    ``w(dy) = isqrt(r**2 - dy**2)``, so the erosion is the AND over ``dy`` of the row-shifted
+    horizontal erosions of half-width ``w(dy)``; each of those grows from the last by two
+    shifted ANDs. About ``3 r`` whole-array ANDs.
+    """
+    h, w = box.shape
+    pad = np.pad(box, r)                                 # False all round
+    across = [pad[:, r:r + w]]                           # across[k]: half-width k, (h + 2r, w)
+    for k in range(1, r + 1):
+        across.append(across[-1] & pad[:, r - k:r - k + w] & pad[:, r + k:r + k + w])
+    out = np.ones((h, w), bool)
+    for dy in range(-r, r + 1):
+        out &= across[math.isqrt(r * r - dy * dy)][r + dy:r + dy + h]
+    return out
 
 
 def choke(mask: np.ndarray, dots: int) -> np.ndarray:
     """Erode a (rows, cols) bool mask by a disk of radius ``dots`` (outside the array = False).
 
     A dot survives when no False dot lies within ``dots`` (Euclidean) of it, so the white
-    underbase stays that far inside the colour everywhere, the tile edge included.
+    underbase stays that far inside the colour everywhere, the tile edge included. Small radii
+    (up to :data:`_SHIFT_CHOKE_MAX`) erode by shifted ANDs, larger ones threshold a distance
+    transform; both give the same dots (a dot's nearest False dot is at ``sqrt(k)`` for an
+    integer ``k``, and ``sqrt(k) > dots`` exactly when ``k > dots**2``).
     """
     mask = np.asarray(mask, bool)
     if dots <= 0 or not mask.any():
@@ -153,8 +184,11 @@ def choke(mask: np.ndarray, dots: int) -> np.ndarray:
     rows, cols = np.flatnonzero(mask.any(1)), np.flatnonzero(mask.any(0))
     r0, r1, c0, c1 = rows[0], rows[-1] + 1, cols[0], cols[-1] + 1     # work on the bounding box
     out = np.zeros_like(mask)
-    dist = ndimage.distance_transform_edt(np.pad(mask[r0:r1, c0:c1], 1))
-    out[r0:r1, c0:c1] = dist[1:-1, 1:-1] > dots
+    if dots <= _SHIFT_CHOKE_MAX:
+        out[r0:r1, c0:c1] = _erode_disk(mask[r0:r1, c0:c1], int(dots))
+    else:
+        dist = ndimage.distance_transform_edt(np.pad(mask[r0:r1, c0:c1], 1))
+        out[r0:r1, c0:c1] = dist[1:-1, 1:-1] > dots
     return out
 
 
@@ -200,9 +234,15 @@ def marks_plane(layout: SheetLayout, label: str | None = None,
     return page[:, ::-1].copy() if L.mirror else page
 
 
-def place(tile_plane: np.ndarray, layout: SheetLayout) -> np.ndarray:
-    """Put a (tile_rows, tile_cols) plane in viewer coordinates onto the page (sheet coords)."""
-    page = np.zeros((layout.page_rows, layout.page_cols), bool)
+def place(tile_plane: np.ndarray, layout: SheetLayout,
+          marks: np.ndarray | None = None) -> np.ndarray:
+    """Put a (tile_rows, tile_cols) plane in viewer coordinates onto the page (sheet coords).
+
+    ``marks`` (a (page_rows, page_cols) bool plane, e.g. :func:`marks_plane`) are OR-ed in, in
+    the same pass over the page.
+    """
+    page = (np.zeros((layout.page_rows, layout.page_cols), bool) if marks is None
+            else np.array(marks, bool))
     r0, c0, rows, cols = layout.tile_box
-    page[r0:r0 + rows, c0:c0 + cols] = tile_plane[:, ::-1] if layout.mirror else tile_plane
+    page[r0:r0 + rows, c0:c0 + cols] |= tile_plane[:, ::-1] if layout.mirror else tile_plane
     return page

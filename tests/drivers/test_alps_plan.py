@@ -129,3 +129,36 @@ def test_empty_layer_prints_marks_only(make_printer, fake_tile):
     assert all(v == 0.0 for v in plan.coverage.values())
     assert all(not tile_crop(p, plan.tile_box_dots).any() for p in plan.planes.values())
     assert decode_job(plan.encode()).ejects == 1
+
+
+@pytest.mark.parametrize("fill", [False, True])
+def test_per_colour_separation_plans_the_same_sheet_as_the_per_pixel_path(
+        tiny_stack, monkeypatch, fill):
+    """A real layer (Spot, and the same layer inked all over), planned through the fast
+    per-colour separation and through the old per-pixel one: the same dots in every pass."""
+    from scipy import ndimage
+
+    import drivers.alps.plan as plan_module
+    from drivers.raster.separation import separate
+    from fab.exchange.stack_folder import read_stack
+    from profiles import load_printer
+
+    stack = read_stack(tiny_stack)
+    rgba = stack.images[2].copy()
+    if fill:                       # every pixel inked, with the colour of the nearest inked one
+        ink = rgba[..., 3] >= 128
+        near = ndimage.distance_transform_edt(~ink, return_distances=False, return_indices=True)
+        rgba = rgba[near[0], near[1]]
+        rgba[..., 3] = 255
+    printer = replace(load_printer("alps-md5500"), colour_inks=("cyan", "magenta", "yellow",
+                                                                "black"))
+    tile = FakeTile("tiny", 20.0, 20.0)
+    fast = plan_layer(rgba, stack.pixel_pitch_mm, printer, tile, 2)
+    monkeypatch.setattr(plan_module, "separate_uint8",
+                        lambda rgb, *a, **k: separate(rgb / 255.0, *a, **k))
+    old = plan_layer(rgba, stack.pixel_pitch_mm, printer, tile, 2)
+    assert set(fast.planes) == set(old.planes) == {"white", "cyan", "magenta", "yellow", "black"}
+    for ink in fast.planes:
+        assert np.array_equal(fast.planes[ink], old.planes[ink]), ink
+    assert fast.coverage == old.coverage and fast.coverage["cyan"] > 0
+    assert fast.encode() == old.encode()

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from drivers.alps.film import RIBBON_TRANSMITTANCE as T
-from drivers.raster.separation import BLOCK_DYES, expected_reflectance, separate
+from drivers.raster.separation import BLOCK_DYES, expected_reflectance, separate, separate_uint8
 from fab.colour import delta_e_2000, linear_to_srgb, srgb_to_linear
 
 CMY = ("cyan", "magenta", "yellow")
@@ -56,3 +56,42 @@ def test_black_replaces_grey_without_changing_the_colour(gcr):
 def test_needs_cmy():
     with pytest.raises(ValueError, match="cyan, magenta, yellow"):
         separate(np.zeros((2, 3)), ("cyan", "magenta"), T)
+
+
+# ------------------------------------------------------------- the per-colour (fast) path
+def _texture_pixels(spot_path, n: int = 60_000) -> np.ndarray:
+    """n pixels of Spot's real texture (many distinct colours), as (n, 3) uint8."""
+    from PIL import Image
+
+    with Image.open(spot_path.parent / "spot_texture.png") as im:
+        rgb = np.asarray(im.convert("RGB")).reshape(-1, 3)
+    return rgb[np.random.default_rng(7).choice(len(rgb), n, replace=False)]
+
+
+@pytest.mark.parametrize("inks", [CMY, CMY + ("black",)])
+def test_per_colour_separation_is_bit_identical_to_the_per_pixel_one(spot_path, inks):
+    rgb = np.concatenate([_texture_pixels(spot_path),                 # a real texture
+                          np.random.default_rng(1).integers(0, 256, (20_000, 3), np.uint8)])
+    assert len(np.unique(rgb, axis=0)) > 20_000
+    old = separate(rgb / 255.0, inks, T, 0.95)
+    new = separate_uint8(rgb, inks, T, 0.95)
+    assert list(new) == list(inks)
+    for i in inks:
+        assert new[i].dtype == np.float32 and new[i].shape == (len(rgb),)
+        assert np.array_equal(new[i], old[i]), i
+    image = rgb[:3000].reshape(50, 60, 3)                          # any leading shape
+    assert np.array_equal(separate_uint8(image, inks, T)["cyan"],
+                          separate(image / 255.0, inks, T)["cyan"])
+
+
+def test_per_colour_separation_solves_each_distinct_colour_once(monkeypatch):
+    import drivers.raster.separation as sep
+
+    sizes = []
+    real = sep.separate
+    monkeypatch.setattr(sep, "separate", lambda rgb, *a, **k: sizes.append(len(rgb)) or real(rgb, *a, **k))
+    rgb = np.repeat(np.array([[10, 20, 30], [200, 100, 0], [10, 20, 31]], np.uint8), 5000, axis=0)
+    out = separate_uint8(rgb, CMY, T)
+    assert sizes == [3] and out["cyan"].shape == (15000,)
+    with pytest.raises(ValueError, match="uint8"):
+        separate_uint8(rgb.astype(float), CMY, T)

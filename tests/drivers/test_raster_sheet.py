@@ -45,15 +45,16 @@ def test_resample_nearest_and_bilinear():
     assert filled[:, 6:].max() <= img[:, 2].max()                    # the invalid column ignored
 
 
-@pytest.mark.parametrize("r", [0, 1, 2, 4])
+@pytest.mark.parametrize("r", [0, 1, 2, 3, 4, 7, 16, 17, 21])
 def test_choke_is_a_disk_erosion(r):
     rng = np.random.default_rng(r)
-    mask = ndimage.binary_dilation(rng.random((120, 90)) < 0.02, iterations=6)
-    mask[:, :5] = True                                              # touches the border
+    mask = ndimage.binary_dilation(rng.random((120, 90)) < 0.02, iterations=6 + r)
+    mask[:, :5 + 2 * r] = True                                      # touches the border
     yy, xx = np.mgrid[-r:r + 1, -r:r + 1]
     expected = (ndimage.binary_erosion(mask, structure=yy ** 2 + xx ** 2 <= r ** 2,
                                        border_value=0) if r else mask)
     assert np.array_equal(choke(mask, r), expected)
+    assert expected.any() and not expected.all()
 
 
 def test_marks_outside_the_tile_and_mirrored_as_a_whole():
