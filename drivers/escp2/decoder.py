@@ -54,6 +54,7 @@ from drivers.alps.packbits import PackBitsError, packbits_decode
 from .opcodes import (ALTERNATE_COLOR_CODES, BY_PREFIX, COLOR_CODES, COMPRESSION_PACKBITS, CR,
                       ESC, FF, PRE_INIT, RASTER_SECTION, REMOTE_BY_NAME, REMOTE_EXIT,
                       SETUP_COMMANDS, WHITE, Command)
+from .white import white_code_hazard
 
 __all__ = ["Escp2DecodeError", "Token", "RasterBand", "SkippedCommand", "DecodedEscp2",
            "next_token", "tokenize", "decode_job", "crop", "colour_names"]
@@ -370,12 +371,9 @@ def colour_names(white_code: int | None = None) -> dict[int, str]:
 
 def _white_note(white_code: int) -> str | None:
     """What a reader should know about ``white_code`` (None: no driver uses it for an ink)."""
-    if white_code not in ALTERNATE_COLOR_CODES:
-        return None
-    ink, where = ALTERNATE_COLOR_CODES[white_code]
-    return (f"colour byte 0x{white_code:02X} read as white (the unverified white_code), but real "
-            f"drivers send it for {ink} ({where}): on such an engine this white data prints "
-            f"{ink}")
+    hazard = white_code_hazard(white_code)
+    return None if hazard is None else (f"colour byte 0x{white_code:02X} read as white (the "
+                                        f"unverified white_code), but {hazard}")
 
 
 def _unpack(raw: bytes, lines: int, nbytes: int, bits: int) -> np.ndarray:

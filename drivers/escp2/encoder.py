@@ -6,15 +6,31 @@ module decides which, in which order, with which values:
 1. (pre-init) ``ESC @``; remote mode ``LD``, ``SN``, ``FP`` and exit; ``ESC(G``; ``ESC(U``
    5-byte form (page, vertical, horizontal divisors, base 1440); ``(K``; ``(i``; ``ESC U``;
    ``(s``; ``(e``; ``(C``; ``(c``; ``(S``; ``(D``;
-2. the raster, band by band (``band_lines`` rows; the last band may be shorter). A band with no
-   dot in any plane is skipped. Before the first printed band ``ESC(V`` sets the absolute
-   vertical position, before each later one ``ESC(v`` moves down relatively. In a band, every
-   plane with a dot gets ``ESC($`` (absolute horizontal position of its first inked column) and
-   ``ESC i color 01 bits bytes16 lines16`` + the rows PackBits-encoded one by one and
-   concatenated + CR. The raster spans the band's inked columns only (a tight column range).
-   White goes before the colour planes when ``white_first``, after them otherwise; colours in
-   :data:`~drivers.escp2.opcodes.INK_ORDER`;
-3. ``FF``, ``ESC @``, remote ``LD`` and exit.
+2. the raster, pass by pass (the weave below). A pass with no dot in any plane is skipped.
+   Before the first printed pass ``ESC(V`` sets the absolute vertical position, before each
+   later one ``ESC(v`` moves down relatively. In a pass, every plane with a dot gets ``ESC($``
+   (absolute horizontal position of its first inked column) and ``ESC i color 01 bits bytes16
+   lines16`` + the rows PackBits-encoded one by one and concatenated + CR. The raster spans the
+   pass's inked columns only (a tight column range). White goes before the colour planes when
+   ``white_first``, after them otherwise; colours in :data:`~drivers.escp2.opcodes.INK_ORDER`;
+3. ``FF``, ``ESC @``, remote ``LD``, ``JE`` (end of job, as real drivers close a job) and exit.
+
+**Weave.** An ``ESC i`` band of n lines prints its rows one nozzle pitch apart, and ``(D``
+tells the printer that pitch, so the two must agree with the head. Two forms, both as
+Gutenprint drives Epson heads:
+
+- ``weave="printer"`` (the default): ``(i 01`` asks the printer to weave, ``(D`` gives the
+  raster pitch (14400 / dpi_y) and every band is 1 line (the Pro 4880 stream). A 1-line band
+  lands on one row whatever the head's nozzle pitch is, so this form does not depend on head
+  geometry the project does not know (no public source gives the Direct Jet's head): the safe
+  form. ``band_lines`` is not used.
+- ``weave="interleave"``: ``(i 00``, ``(D`` gives the head's true nozzle pitch
+  (``nozzle_pitch_dpi``, e.g. 180 on the R1800 and R2400: ``(D 14400 80 ..``), and the host
+  fills the rows between nozzles with further passes: with ``s = dpi_y / nozzle_pitch_dpi``,
+  a group of ``s * band_lines`` rows is printed in ``s`` passes, pass ``k`` taking rows ``k,
+  k + s, k + 2s, ...`` (``band_lines`` nozzles), each pass ``ESC(v 1`` below the one before.
+  Every row is printed by one nozzle, in one pass (no overlap, so a weak nozzle shows as a
+  faint row where the printer's own weave would spread it).
 
 Units and positions (the decoder agrees):
 
@@ -23,13 +39,15 @@ Units and positions (the decoder agrees):
   count dots at dpi_y, ``ESC($`` dots at dpi_x from the page's left edge, and page sizes are
   exact in page units;
 - ``(c`` top margin 0, bottom = the page length; ``ESC(V`` counts from that top margin;
-- ``(D 14400 v h`` with v = 14400 / dpi_y, h = 14400 / dpi_x (the raster pitches; a real head's
-  nozzle pitch may differ: the spec gives no values);
+- ``(D 14400 v h``: v as above, h = 14400 / dpi_x (each band pixel is one horizontal dot);
 - ``ESC i`` does not move vertically; the horizontal position is always set by ``ESC($`` first.
 
 Pixels pack MSB first: 1 bit (on/off) or 2 bits per pixel (variable dot: 1..3 small, medium,
-large), the leftmost pixel in the high bits; padding bits are 0. ``white_code`` (the white
-plane's colour byte) is **unverified**: it comes from the printer profile.
+large), the leftmost pixel in the high bits; padding bits are 0. 2-bit dots need a
+variable-dot size in ``(e`` (0x10-0x12, Gutenprint's values; 0x10 by default): ``(e 00 00``
+selects no variable-dot mode. ``white_code`` (the white plane's colour byte) is **unverified**:
+it comes from the printer profile (:mod:`drivers.escp2.white` says what the placeholder 0x40 is
+on real Epson engines).
 """
 
 from __future__ import annotations
@@ -41,12 +59,15 @@ import numpy as np
 
 from drivers.alps.packbits import packbits_encode
 
-from .opcodes import (BASE_UNIT, COLOR_CODES, COMPRESSION_PACKBITS, INK_ORDER, RASTER_UNIT,
-                      WHITE, command_bytes, remote_block, remote_bytes)
+from .opcodes import (BASE_UNIT, COLOR_CODES, COMPRESSION_PACKBITS, INK_ORDER, MICROWEAVE_OFF,
+                      MICROWEAVE_ON, RASTER_UNIT, VARIABLE_DOT_SIZES, WHITE, command_bytes,
+                      remote_block, remote_bytes)
 
-__all__ = ["Escp2Job", "encode_job", "job_summary", "pack_rows", "valid_dpis"]
+__all__ = ["Escp2Job", "encode_job", "job_summary", "pack_rows", "valid_dpis", "WEAVES"]
 
 _U32 = 0xFFFFFFFF
+#: The weave forms (see the module docstring).
+WEAVES = ("printer", "interleave")
 
 
 def valid_dpis() -> tuple[int, ...]:
@@ -75,7 +96,8 @@ class Escp2Job:
         Position of row 0 below the page top (dots at dpi_y) and of col 0 right of the left edge
         (dots at dpi_x, the ``ESC($`` unit).
     band_lines : int
-        Rows per ``ESC i`` command.
+        ``weave="interleave"``: nozzles per pass (rows per ``ESC i`` command, at most the
+        head's nozzle count). Not used by printer weave (1-line bands).
     pre_init, remote : bool
         Send the 1284.4 exit; send the remote-mode blocks.
     white_first : bool
@@ -83,8 +105,18 @@ class Escp2Job:
         printing.
     page_width_dots, page_length_dots : int or None
         Page size for ``(S``/``(C`` (default: offsets + the planes' shape).
-    microweave, print_speed, dot_size : int
-        ``(i``, ``(s``, ``(e`` values (profile values; defaults are placeholders).
+    weave : {"printer", "interleave"}
+        Printer weave with 1-line bands (the safe default) or host interleaving at the head's
+        nozzle pitch (see the module docstring).
+    nozzle_pitch_dpi : int or None
+        ``weave="interleave"``: the head's nozzle pitch in nozzles per inch (180 on the R1800
+        and R2400); it must divide dpi_y and 14400 with ``14400 / pitch`` <= 255. Not used by
+        printer weave.
+    print_speed : int
+        ``(s`` value (profile value; the default is a placeholder).
+    dot_size : int or None
+        ``(e`` value; None: 0x10 for 2-bit dots (a variable-dot size, which 2-bit dots require:
+        0x10-0x12), 0 for 1-bit dots (a placeholder).
     unidirectional : bool
         ``ESC U 01`` (True) or ``ESC U 00``.
     sn_params : bytes
@@ -101,15 +133,16 @@ class Escp2Job:
     top_dots: int = 0
     left_dots: int = 0
     band_lines: int = 64
+    weave: str = "printer"
+    nozzle_pitch_dpi: int | None = None
     pre_init: bool = True
     remote: bool = True
     white_first: bool = True
     page_width_dots: int | None = None
     page_length_dots: int | None = None
-    microweave: int = 0
     unidirectional: bool = True
     print_speed: int = 0
-    dot_size: int = 0
+    dot_size: int | None = None
     sn_params: bytes = b"\x00\x00\x00"
     fp_margin: int = 0
 
@@ -124,6 +157,18 @@ class Escp2Job:
         length = self.top_dots + rows if self.page_length_dots is None else self.page_length_dots
         width = self.left_dots + cols if self.page_width_dots is None else self.page_width_dots
         return int(length), int(width)
+
+    def row_pitch(self) -> int:
+        """Rows between two rows of one ``ESC i`` band (1 under printer weave)."""
+        if self.weave == "printer":
+            return 1
+        return self.dpi_y // self.nozzle_pitch_dpi
+
+    def dot_size_value(self) -> int:
+        """The ``(e`` value sent (``dot_size`` or its default for ``bits``)."""
+        if self.dot_size is not None:
+            return self.dot_size
+        return VARIABLE_DOT_SIZES[0] if self.bits == 2 else 0
 
 
 def _is_int(v) -> bool:
@@ -187,6 +232,14 @@ def _check(job: Escp2Job) -> dict[str, np.ndarray]:
             raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
     if not _is_int(job.band_lines) or not 1 <= job.band_lines <= 0xFFFF:
         raise ValueError(f"band_lines must be 1..65535, got {job.band_lines!r}")
+    _check_weave(job)
+    size = job.dot_size_value()
+    if not _is_int(size) or not 0 <= size <= 0xFF:
+        raise ValueError(f"dot_size must be a byte 0..255, got {size!r}")
+    if job.bits == 2 and size not in VARIABLE_DOT_SIZES:
+        raise ValueError(f"2-bit (variable) dots need a variable-dot size in (e: one of "
+                         f"{', '.join(f'0x{v:02X}' for v in VARIABLE_DOT_SIZES)} (Gutenprint's "
+                         f"values), got 0x{size:02X}")
     rows, cols = shape
     length, width = job.page_size()
     if length < job.top_dots + rows or width < job.left_dots + cols:
@@ -200,6 +253,20 @@ def _check(job: Escp2Job) -> dict[str, np.ndarray]:
     if max(length * page_scale // job.dpi_y, width * page_scale // job.dpi_x) > _U32:
         raise ValueError("page too large for 32-bit page units")
     return planes
+
+
+def _check_weave(job: Escp2Job) -> None:
+    if job.weave not in WEAVES:
+        raise ValueError(f"weave must be one of {', '.join(WEAVES)}, got {job.weave!r}")
+    if job.weave == "printer":
+        return
+    p = job.nozzle_pitch_dpi
+    if not _is_int(p) or p <= 0:
+        raise ValueError("weave='interleave' needs nozzle_pitch_dpi, the head's nozzle pitch in "
+                         f"nozzles per inch (180 on the R1800 and R2400), got {p!r}")
+    if job.dpi_y % p or RASTER_UNIT % p or RASTER_UNIT // p > 0xFF:
+        raise ValueError(f"nozzle_pitch_dpi {p} must divide dpi_y ({job.dpi_y}) and "
+                         f"{RASTER_UNIT} (the (D base) with {RASTER_UNIT} / pitch <= 255")
 
 
 def pack_rows(values: np.ndarray, bits: int) -> np.ndarray:
@@ -226,15 +293,28 @@ def pack_rows(values: np.ndarray, bits: int) -> np.ndarray:
     return np.packbits(b, axis=1)
 
 
-def _band_raster(color: int, band: np.ndarray, bits: int) -> tuple[int, bytes]:
-    """(first inked column, ESC i command + data + CR) of one plane's band (has a dot)."""
-    cols = np.flatnonzero(band.any(axis=0))
-    x0, x1 = int(cols[0]), int(cols[-1]) + 1
+def _band_raster(color: int, band: np.ndarray, bits: int, x0: int, x1: int) -> bytes:
+    """ESC i command + data + CR of columns ``x0:x1`` (its inked ones) of one plane's band."""
     packed = pack_rows(band[:, x0:x1], bits)
     data = b"".join(packbits_encode(row.tobytes()) for row in packed)
     nbytes, lines = packed.shape[1], packed.shape[0]
-    return x0, (command_bytes("raster", color, COMPRESSION_PACKBITS, bits, nbytes, lines,
-                              payload=data) + command_bytes("cr"))
+    return (command_bytes("raster", color, COMPRESSION_PACKBITS, bits, nbytes, lines,
+                          payload=data) + command_bytes("cr"))
+
+
+class _InkedColumns:
+    """First and last inked column of every row of a plane (rows without a dot: none)."""
+
+    def __init__(self, plane: np.ndarray):
+        dots = plane > 0
+        self.any = dots.any(axis=1)
+        cols = plane.shape[1]
+        self.first = np.where(self.any, dots.argmax(axis=1), cols)
+        self.last = np.where(self.any, cols - 1 - dots[:, ::-1].argmax(axis=1), -1)
+
+    def span(self, rows: slice) -> tuple[int, int]:
+        """(x0, x1): the inked columns of these rows (x0 < x1 when any row has a dot)."""
+        return int(self.first[rows].min()), int(self.last[rows].max()) + 1
 
 
 def _order(job: Escp2Job) -> list[str]:
@@ -243,26 +323,36 @@ def _order(job: Escp2Job) -> list[str]:
     return white + colours if job.white_first else colours + white
 
 
+def _passes(job: Escp2Job) -> list[slice]:
+    """The rows of each pass, top to bottom: one row each under printer weave; under
+    interleaving, rows ``k, k + s, ...`` of each group of ``s * band_lines`` rows."""
+    rows, s = job.shape[0], job.row_pitch()
+    if job.weave == "printer":
+        return [slice(r, r + 1) for r in range(rows)]
+    group = s * job.band_lines
+    return [slice(g + k, min(g + group, rows), s)
+            for g in range(0, rows, group) for k in range(s) if g + k < rows]
+
+
 def _raster(job: Escp2Job, planes: dict[str, np.ndarray], codes: dict[str, int]) -> list[bytes]:
     out: list[bytes] = []
-    rows = job.shape[0]
     order = _order(job)
+    columns = {ink: _InkedColumns(planes[ink]) for ink in order}
     y = None
-    for b in range(0, rows, job.band_lines):
-        bands = {ink: planes[ink][b:b + job.band_lines] for ink in order}
-        inked = [ink for ink in order if bands[ink].any()]
+    for rows in _passes(job):
+        inked = [ink for ink in order if columns[ink].any[rows].any()]
         if not inked:
             continue                                  # skipped: the next move covers it
-        target = job.top_dots + b
+        target = job.top_dots + rows.start
         if y is None:
             out.append(command_bytes("vertical_absolute", target))
         else:
             out.append(command_bytes("vertical_relative", target - y))
         y = target
         for ink in inked:
-            x0, cmd = _band_raster(codes[ink], bands[ink], job.bits)
+            x0, x1 = columns[ink].span(rows)
             out.append(command_bytes("horizontal_absolute", job.left_dots + x0))
-            out.append(cmd)
+            out.append(_band_raster(codes[ink], planes[ink][rows], job.bits, x0, x1))
     return out
 
 
@@ -281,7 +371,8 @@ def encode_job(job: Escp2Job) -> bytes:
     ------
     ValueError
         Unknown ink, white without (or with a colliding) ``white_code``, values out of range for
-        ``bits``, mismatched shapes, a dpi that does not divide 1440, bad offsets or sizes.
+        ``bits``, mismatched shapes, a dpi that does not divide 1440, bad offsets or sizes, an
+        unknown weave or a nozzle pitch that does not fit it, a dot size 2-bit dots cannot use.
     """
     codes = _codes(job)
     planes = _check(job)
@@ -300,20 +391,21 @@ def encode_job(job: Escp2Job) -> bytes:
         command_bytes("units", BASE_UNIT // page_dpi, BASE_UNIT // job.dpi_y,
                       BASE_UNIT // job.dpi_x, BASE_UNIT),
         command_bytes("colour_mode", 0, 1 if grey else 2),
-        command_bytes("microweave", job.microweave),
+        command_bytes("microweave",
+                      MICROWEAVE_ON if job.weave == "printer" else MICROWEAVE_OFF),
         command_bytes("direction", 1 if job.unidirectional else 0),
         command_bytes("print_speed", job.print_speed),
-        command_bytes("dot_size", 0, job.dot_size),
+        command_bytes("dot_size", 0, job.dot_size_value()),
         command_bytes("page_length", length_pu),
         command_bytes("page_format", 0, length_pu),
         command_bytes("paper_dimensions", width_pu, length_pu),
-        command_bytes("raster_resolution", RASTER_UNIT, RASTER_UNIT // job.dpi_y,
-                      RASTER_UNIT // job.dpi_x),
+        command_bytes("raster_resolution", RASTER_UNIT,
+                      RASTER_UNIT * job.row_pitch() // job.dpi_y, RASTER_UNIT // job.dpi_x),
     ]
     out += _raster(job, planes, codes)
     out += [command_bytes("ff"), command_bytes("reset")]
     if job.remote:
-        out.append(remote_block(remote_bytes("LD")))
+        out.append(remote_block(remote_bytes("LD"), remote_bytes("JE", 0)))
     return b"".join(out)
 
 

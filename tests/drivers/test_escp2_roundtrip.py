@@ -75,21 +75,23 @@ def test_encoder_header_and_trailer_bytes_follow_the_spec():
             + b"\x1b(G\x01\x00\x01"
             + b"\x1b(U\x05\x00\x02\x02\x02\xa0\x05"
             + b"\x1b(K\x02\x00\x00\x02"                              # colour
-            + b"\x1b(i\x01\x00\x00" + b"\x1bU\x01" + b"\x1b(s\x01\x00\x00"
-            + b"\x1b(e\x02\x00\x00\x00"
+            + b"\x1b(i\x01\x00\x01" + b"\x1bU\x01" + b"\x1b(s\x01\x00\x00"   # printer weave
+            + b"\x1b(e\x02\x00\x00\x10"                                 # variable dots
             + b"\x1b(C\x04\x00" + le32(2)
             + b"\x1b(c\x08\x00" + le32(0) + le32(2)
             + b"\x1b(S\x08\x00" + le32(7) + le32(2)
-            + b"\x1b(D\x04\x00\x40\x38\x14\x14")                     # 14400, 14400/720 = 20
+            + b"\x1b(D\x04\x00\x40\x38\x14\x14")           # 14400, raster pitch 14400/720 = 20
     assert data.startswith(head)
-    assert data.endswith(b"\r\x0c\x1b@" + remote_enter + b"LD\x00\x00\x1b\x00\x00\x00")
+    assert data.endswith(b"\r\x0c\x1b@" + remote_enter + b"LD\x00\x00" + b"JE\x01\x00\x00"
+                         + b"\x1b\x00\x00\x00")
     bare = encode_job(tiny_job(pre_init=False, remote=False))
     assert bare.startswith(b"\x1b@\x1b(G") and bare.endswith(b"\r\x0c\x1b@")
 
 
 def test_rows_are_packbits_encoded_one_by_one():
     plane = np.tile(np.array([1, 0] * 8, np.uint8), (2, 1))          # each row: AA AA
-    data = encode_job(Escp2Job(720, 720, {"black": plane}, bits=1, remote=False, pre_init=False))
+    data = encode_job(Escp2Job(720, 720, {"black": plane}, bits=1, remote=False, pre_init=False,
+                               weave="interleave", nozzle_pitch_dpi=720))   # one 2-line band
     # per row "FF AA" (a run of 2); the band as one string would have been "FD AA"
     assert b"\x1bi\x00\x01\x01\x02\x00\x02\x00" + b"\xff\xaa\xff\xaa" + b"\r" in data
     assert b"(K\x02\x00\x00\x01" in data                               # black only: grey mode
@@ -138,14 +140,19 @@ CASES = [
 
 @pytest.mark.parametrize("bits, inks, shape, band_lines, top, left, dpi_x, dpi_y, white_first",
                          CASES)
+@pytest.mark.parametrize("weave", ["printer", "interleave"])
 def test_random_planes_roundtrip_bit_identically(bits, inks, shape, band_lines, top, left, dpi_x,
-                                                 dpi_y, white_first):
+                                                 dpi_y, white_first, weave):
     rng = np.random.default_rng(sum(shape) + bits)
-    empty = [(band_lines, min(shape[0], 3 * band_lines))]        # whole empty bands
+    empty = [(band_lines, min(shape[0], 3 * band_lines))]        # empty rows
     planes = random_planes(rng, inks, shape, bits, empty)
     job = Escp2Job(dpi_x, dpi_y, planes, bits=bits, white_code=WHITE_CODE, top_dots=top,
-                   left_dots=left, band_lines=band_lines, white_first=white_first)
+                   left_dots=left, band_lines=band_lines, white_first=white_first, weave=weave,
+                   nozzle_pitch_dpi=180)                        # a 180 dpi head when interleaving
     d = decode_job(encode_job(job), white_code=WHITE_CODE)
+    assert d.row_pitch == (dpi_y // 180 if weave == "interleave" else 1)
+    assert all(b.lines == 1 for b in d.bands) if weave == "printer" else \
+        max(b.lines for b in d.bands) <= band_lines
     assert (d.dpi_x, d.dpi_y, d.bits) == (dpi_x, dpi_y, bits)
     assert (d.page_length_dots, d.page_width_dots) == (top + shape[0], left + shape[1])
     back = crop(d, top, left, *shape, inks=inks)
@@ -155,7 +162,10 @@ def test_random_planes_roundtrip_bit_identically(bits, inks, shape, band_lines, 
         if full is not None:                                     # nothing outside the window
             assert np.count_nonzero(full) == np.count_nonzero(planes[ink])
     assert d.overprinted_dots == 0
-    assert not any(b.y - top in range(*empty[0]) for b in d.bands)   # empty bands skipped
+    for b in d.bands:                                           # no blank band is sent
+        assert d.planes[b.ink][b.y:b.y + d.row_pitch * b.lines:d.row_pitch,
+                               b.x:b.x + b.width].any()
+    assert not any(b.y - top in range(*empty[0]) for b in d.bands if weave == "printer")
     # band order: white first or last within each band, colours in table order
     by_y: dict[int, list[str]] = {}
     for b in d.bands:
@@ -313,7 +323,7 @@ def test_remote_job_must_close_its_remote_block():
     with pytest.raises(Escp2DecodeError, match="before its closing remote block") as info:
         decode_job(data[:cut])
     assert info.value.truncated
-    assert [t.name for t in tokenize(data)][-3:] == ["remote_enter", "LD", "remote_exit"]
+    assert [t.name for t in tokenize(data)][-4:] == ["remote_enter", "LD", "JE", "remote_exit"]
 
 
 # ============================================================================ encoder checks

@@ -86,7 +86,7 @@ def test_byte_by_byte_framing_two_jobs_and_a_standalone_remote_block():
     assert sim.rejected == [] and len(sim.printed) == 2 and sim.pending_job_bytes == b""
     assert_printed_planes(sim.printed[0], first)
     assert_printed_planes(sim.printed[1], second)
-    assert sim.printed[0].decoded.remote_commands == ["LD", "SN", "FP", "LD"]
+    assert sim.printed[0].decoded.remote_commands == ["LD", "SN", "FP", "LD", "JE"]
     assert sim.printed[1].decoded.remote_commands == []
     assert sim.remote_log == [[("NC", b"\x00\x00")]]
 
