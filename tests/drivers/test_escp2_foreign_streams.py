@@ -312,3 +312,21 @@ def test_white_code_0x40_reads_the_r1800_black_as_white_and_says_so():
     (note,) = d.notes
     assert "0x40" in note and "R1800" in note and "prints black" in note
     assert decode_job(STREAMS[1].data, white_code=0x40).notes == []   # no 0x40 band there
+
+
+def test_a_rejected_stream_takes_its_own_closing_remote_block():
+    """After bytes that do not even tokenize, the simulator skips to the job's ``FF ESC @`` and
+    the remote block behind it (here ``IR LD JE``, not the encoder's trailer), so the next job
+    prints and no stray remote block is executed."""
+    data = STREAMS[0].data
+    at = data.index(b"\r", data.index(b"\x1bi")) + 1
+    bad = data[:at] + b"\x07" + data[at:]
+    sim = SimulatedEscp2(render=False)
+    stream = bad + STREAMS[2].data
+    for start in range(0, len(stream), 5):
+        sim.host_write(stream[start:start + 5])
+    assert len(sim.rejected) == 1 and sim.rejected[0].data == bad
+    message = sim.rejected[0].message
+    assert f"offset {at} " in message and "unknown byte 0x07" in message
+    assert [r.decoded.skipped_names for r in sim.printed] == [STREAMS[2].skipped]
+    assert sim.remote_log == [] and sim.pending_job_bytes == b""
