@@ -20,6 +20,15 @@ Colour conventions
 * Parts with no colour at all (STL, bare OBJ/PLY, glTF primitive without material) get linear
   grey 0.5 and a warning in ``ColoredMesh.warnings``.
 
+Damaged input
+-------------
+Textures an OBJ or PLY names are decoded here, from their own files (trimesh puts a 2x2
+placeholder where it could not decode one); glTF images as trimesh found them. A texture that
+cannot be decoded (truncated, corrupt, not an image, a header claiming more pixels than PIL
+reads) is an error naming it. What trimesh and PIL log or warn while a file is read never
+reaches the terminal (:mod:`fab.exchange.library_output`): it comes back as one-line warnings
+(an STL facet normal that cannot be read, say: the normals are not used anyway).
+
 Public objects
 --------------
 load_mesh
@@ -38,8 +47,11 @@ from pathlib import Path
 
 import numpy as np
 import trimesh
+from PIL import Image
 
 from fab.colour import srgb_to_linear
+from fab.exchange.library_output import describe, held_library_output, one_line
+from fab.exchange.volumes.detect import VOLUME_SUFFIXES
 from fab.mesh import ColoredMesh, Material
 
 __all__ = ["load_mesh", "MeshLoadError", "SUPPORTED_EXTENSIONS"]
@@ -52,15 +64,20 @@ class MeshLoadError(ValueError):
     """A mesh file that cannot be used; the message starts with the path and says why."""
 
 
+class _TextureError(ValueError):
+    """A texture the file names that cannot be decoded (the message names it)."""
+
+
 def _fail(path: str, problem: str) -> MeshLoadError:
-    return MeshLoadError(f"{path}: {problem}")
+    return MeshLoadError(f"{path}: {one_line(problem)}")
 
 
 # ---------------------------------------------------------------- references to other files
-def _obj_texture_refs(path: Path) -> dict[str, str]:
-    """Material name -> map_Kd file named by the OBJ's MTL libraries (raises if any is missing)."""
+def _obj_texture_refs(path: Path) -> dict[str, tuple[str, Path]]:
+    """Material name -> (map_Kd as written, the file it names) for the OBJ's MTL libraries
+    (raises if any is missing)."""
     text = path.read_text(errors="replace")
-    refs: dict[str, str] = {}
+    refs: dict[str, tuple[str, Path]] = {}
     for lib in re.findall(r"^[ \t]*mtllib[ \t]+(.+?)[ \t]*$", text, flags=re.M):
         mtl = path.parent / lib
         if not mtl.is_file():
@@ -72,11 +89,12 @@ def _obj_texture_refs(path: Path) -> dict[str, str]:
                 name = " ".join(parts[1:])
             elif len(parts) >= 2 and parts[0].lower() == "map_kd" and name is not None:
                 tex = line.strip()[6:].strip()
-                if not any((d / t).is_file() for d in (path.parent, mtl.parent)
-                           for t in (tex, parts[-1])):
+                found = [d / t for d in (path.parent, mtl.parent) for t in (tex, parts[-1])
+                         if (d / t).is_file()]
+                if not found:
                     raise _fail(str(path), f"texture {tex!r} (map_Kd of material {name!r} "
                                            f"in {lib}) not found")
-                refs[name] = tex
+                refs[name] = (tex, found[0])
     return refs
 
 
@@ -105,8 +123,20 @@ def _gltf_json(path: Path) -> dict:
         return {}
 
 
+def _gltf_image_label(doc: dict, texture: dict) -> str:
+    """How to name a material's base colour image: its URI, or which embedded image it is."""
+    try:
+        source = doc["textures"][texture["index"]]["source"]
+        image = doc["images"][source]
+        return image.get("uri") or f"embedded image {source}" + (
+            f" ({image['name']})" if image.get("name") else "")
+    except (KeyError, IndexError, TypeError, AttributeError):
+        return "baseColorTexture"
+
+
 def _gltf_materials(path: Path, doc: dict, notes: list[str]) -> dict[str, dict]:
-    """Material name -> {"factor": (3,) linear, "textured": bool} for uniquely named materials."""
+    """Material name -> {"factor": (3,) linear, "textured": bool, "image": label} for uniquely
+    named materials."""
     for image in doc.get("images", []):
         uri = image.get("uri", "")
         if uri and not uri.startswith("data:") and not (path.parent / uri).is_file():
@@ -123,13 +153,14 @@ def _gltf_materials(path: Path, doc: dict, notes: list[str]) -> dict[str, dict]:
             notes.append(f"material {name!r}: texCoord/KHR_texture_transform ignored (TEXCOORD_0 "
                          "used as is)")
         out[name] = {"factor": np.asarray(pbr.get("baseColorFactor", [1, 1, 1, 1])[:3], float),
-                     "textured": "baseColorTexture" in pbr}
+                     "textured": "baseColorTexture" in pbr, "image": _gltf_image_label(doc, tex)}
     return out
 
 
 # ---------------------------------------------------------------- colour conversion
 def _texture_to_linear(image) -> np.ndarray:
-    """PIL image (any mode) -> (h, w, 3) float32 linear RGB, row 0 at the top; alpha dropped."""
+    """PIL image (any mode) -> (h, w, 3) float32 linear RGB, row 0 at the top; alpha dropped.
+    Decoding happens here: a corrupt or truncated image raises whatever PIL raises."""
     if image.mode.startswith("I;16") or image.mode in ("I", "F"):
         grey = np.asarray(image, dtype=np.float32)
         grey = grey / (65535.0 if image.mode != "F" else 1.0)
@@ -214,47 +245,64 @@ class _MaterialTable:
             self._index[name] = self.add(Material(factor, None, name))
         return self._index[name]
 
-    def _texture(self, image) -> np.ndarray:
-        if id(image) not in self._textures:
-            tex = _texture_to_linear(image)
+    def _texture(self, source, label: str, material: str) -> np.ndarray:
+        """(h, w, 3) linear texture from a file (Path) or an image trimesh opened, decoded once
+        per source; raises _TextureError naming the texture for anything PIL cannot decode."""
+        key = str(source) if isinstance(source, Path) else id(source)
+        if key not in self._textures:
+            try:
+                if isinstance(source, Path):
+                    with Image.open(source) as image:   # header only: PIL refuses bomb sizes
+                        tex = _texture_to_linear(image)
+                else:
+                    tex = _texture_to_linear(source)
+            except Exception as exc:  # PIL raises OSError, SyntaxError, zlib and struct errors
+                raise _TextureError(f"texture {label!r} of material {material!r} cannot be "
+                                    f"decoded ({describe(exc)})") from exc
             if tex.size == 0:
-                raise ValueError("texture image is empty")
-            self._textures[id(image)] = tex
-        return self._textures[id(image)]
+                raise _TextureError(f"texture {label!r} of material {material!r} is empty")
+            self._textures[key] = tex
+        return self._textures[key]
 
     def index_of(self, tm_material) -> int | None:
         """Index into ``materials`` for a trimesh material; None if it carries no colour."""
         if id(tm_material) in self._index:
             return self._index[id(tm_material)]
         name = getattr(tm_material, "name", None) or ""
-        image, factor = self._image_and_factor(tm_material, name)
-        if image is None and factor is None:
+        texture, factor = self._texture_and_factor(tm_material, name)
+        if texture is None and factor is None:
             return None
-        texture = None if image is None else self._texture(image)
         factor = np.clip(np.broadcast_to(np.asarray(1.0 if factor is None else factor,
                                                     dtype=np.float64).ravel()[:3], 3), 0, 1)
         index = self.add(Material(factor=factor.astype(np.float32), texture=texture, name=name))
         self._index[id(tm_material)] = index
         return index
 
-    def _image_and_factor(self, mat, name: str):
-        """(PIL image or None, factor or None) of a trimesh material; raises on lost textures."""
+    def _texture_and_factor(self, mat, name: str):
+        """((h, w, 3) linear texture or None, factor or None) of a trimesh material; raises on
+        lost or undecodable textures."""
         if hasattr(mat, "baseColorTexture"):  # glTF PBRMaterial
             image = mat.baseColorTexture
             info = self.gltf.get(name)
+            label = "baseColorTexture" if info is None else info["image"]
+            if info is not None and info["textured"] and image is None:
+                raise _TextureError(f"texture {label!r} (baseColorTexture of material "
+                                    f"{name!r}) cannot be decoded")
+            texture = None if image is None else self._texture(image, label, name)
             if info is not None:
-                if info["textured"] and image is None:
-                    raise ValueError(f"baseColorTexture of material {name!r} could not be read")
-                return image, info["factor"]
+                return texture, info["factor"]
             raw = mat.baseColorFactor
-            return image, (np.ones(3) if raw is None else np.asarray(raw[:3]) / 255.0)
-        # OBJ/PLY: only a texture the file names counts (trimesh adds a 2x2 placeholder to UVs)
-        wanted = self.obj_refs.get(name) if self.ext == ".obj" else self.ply_ref
-        image = getattr(mat, "image", None) if wanted is not None else None
-        if wanted is not None and image is None:
-            raise ValueError(f"texture {wanted!r} of material {name!r} could not be read")
+            return texture, (np.ones(3) if raw is None else np.asarray(raw[:3]) / 255.0)
+        # OBJ/PLY: only a texture the file names counts (trimesh adds a 2x2 placeholder to UVs,
+        # also in place of a texture it could not decode), and it is decoded from that file
+        if self.ext == ".obj":
+            label, file = self.obj_refs.get(name, (None, None))
+        else:
+            label = self.ply_ref
+            file = None if label is None else self.path.parent / label
+        texture = None if file is None else self._texture(file, label, name)
         kd = getattr(mat, "kwargs", {}).get("kd")
-        return image, (kd if kd is not None else (1.0 if image is not None else None))
+        return texture, (kd if kd is not None else (1.0 if texture is not None else None))
 
 
 def _check_geometry(path: str, part: str, vertices: np.ndarray, faces: np.ndarray) -> None:
@@ -284,6 +332,8 @@ def _convert_part(path: str, name: str, geometry, matrix, table: _MaterialTable,
                 raise ValueError("its vertex/face colours do not match its faces")
             colour = srgb_to_linear(_colour_to_float(raw.reshape(-1, 3)).reshape(-1, 3, 3))
         material = table.index_of(visual.material) if visual.kind == "texture" else None
+    except _TextureError as exc:
+        raise _fail(path, f"part {name!r}: {exc}") from exc
     except ValueError as exc:
         raise _fail(path, f"part {name!r}: broken colour data: {exc}") from exc
     uv = None
@@ -359,12 +409,43 @@ def load_mesh(path: str | os.PathLike, default_colour=None) -> ColoredMesh:
     path = Path(path)
     ext = path.suffix.lower()
     if ext not in SUPPORTED_EXTENSIONS:
-        raise _fail(source, f"unsupported extension {ext or '(none)'!r}; "
-                            f"expected one of {', '.join(SUPPORTED_EXTENSIONS)}")
+        raise _fail(source, f"unsupported extension {ext or '(none)'!r}: neither a mesh "
+                            f"({', '.join(SUPPORTED_EXTENSIONS)}) nor a volume "
+                            f"({', '.join(VOLUME_SUFFIXES)}, a DICOM file, or a folder of DICOM "
+                            "or TIFF slices)")
     if not path.is_file():
         raise _fail(source, "file not found")
     if path.stat().st_size == 0:
         raise _fail(source, "file is empty")
+    with held_library_output() as notes:      # trimesh logs some failures with a traceback
+        mesh = _load(source, path, ext, default_colour)
+    mesh.warnings.extend(note for note in map(_library_note, notes) if note)
+    return mesh
+
+
+#: What trimesh logs while it carries on, and what it means for the mesh (None: said otherwise).
+_TRIMESH_NOTES = {
+    "failed to extract face_normals": "its facet normals cannot be read ({error}); they are not "
+                                      "used: faces keep their vertex order",
+    "unable to load image!": None,  # a PLY texture: decoded again here, and refused if broken
+}
+
+
+def _library_note(note: str) -> str | None:
+    """A held library message as a warning about the mesh (None when it says nothing new)."""
+    for message, meaning in _TRIMESH_NOTES.items():
+        prefix = f"trimesh: {message}"
+        if note.startswith(prefix):
+            if meaning is None:
+                return None
+            rest = note[len(prefix):]
+            reason = rest[2:-1] if rest.startswith(" (") and rest.endswith(")") else "no reason given"
+            return meaning.format(error=reason)
+    return f"the reading library reported: {note}"
+
+
+def _load(source: str, path: Path, ext: str, default_colour) -> ColoredMesh:
+    """:func:`load_mesh` past the checks on the path."""
     try:
         table = _MaterialTable(path, ext)
     except OSError as exc:

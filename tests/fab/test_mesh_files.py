@@ -386,3 +386,88 @@ def test_bad_inputs_raise_mesh_load_error(tmp_path, case):
     assert message.startswith(str(path) + ": ")
     assert phrase in message
     assert isinstance(info.value, ValueError)
+
+
+# ------------------------------------------------------------------ damaged textures, library logs
+def _truncated(data: bytes) -> bytes:
+    """An image file cut after its header: PIL opens it, decoding fails."""
+    return data[:max(64, len(data) // 3)]
+
+
+def _glb_with_image_bytes(path: Path, change) -> bytes:
+    """A GLB rebuilt by hand with its first image's bytes replaced by ``change(bytes)``."""
+    doc, binary = read_glb(path)
+    view = doc["bufferViews"][doc["images"][0]["bufferView"]]
+    start, length = view.get("byteOffset", 0), view["byteLength"]
+    image = change(binary[start:start + length])
+    image += b"\0" * (length - len(image))          # same length: every other view stays put
+    binary = binary[:start] + image + binary[start + length:]
+    text = json.dumps(doc).encode()
+    text += b" " * (-len(text) % 4)
+    body = struct.pack("<I4s", len(text), b"JSON") + text + \
+        struct.pack("<I4s", len(binary), b"BIN\x00") + binary
+    return struct.pack("<4sII", b"glTF", 2, 12 + len(body)) + body
+
+
+@needs_data
+@pytest.mark.parametrize("kind", ["obj-truncated", "obj-garbage", "glb-truncated",
+                                  "gltf-truncated", "ply-garbage", "ply-truncated"])
+def test_an_undecodable_texture_is_an_error_naming_it(tmp_path, kind, capfd):
+    """OSError/SyntaxError escaped from OBJ and glTF textures; a PLY's texture that could not be
+    decoded was replaced by trimesh's 2x2 placeholder (after a logged traceback)."""
+    fmt, damage = kind.split("-")
+    spoil = _truncated if damage == "truncated" else (lambda d: b"not an image" + d[200:400])
+    if fmt == "obj":
+        for name in ("spot_triangulated.obj", "spot.mtl"):
+            (tmp_path / name).write_bytes((SPOT.parent / name).read_bytes())
+        (tmp_path / "spot_texture.png").write_bytes(spoil((SPOT.parent / "spot_texture.png")
+                                                          .read_bytes()))
+        path, label = tmp_path / "spot_triangulated.obj", "spot_texture.png"
+    elif fmt == "ply":
+        fuze = MESHES / "fuze"
+        path, label = tmp_path / "fuze.ply", "fuze uv.jpg"
+        path.write_bytes((fuze / "fuze.ply").read_bytes())
+        (tmp_path / label).write_bytes(spoil((fuze / label).read_bytes()))
+    elif fmt == "glb":
+        path, label = tmp_path / "box.glb", "embedded image 0"
+        path.write_bytes(_glb_with_image_bytes(BOX, spoil))
+    else:                                   # .gltf with its texture in a file of its own
+        doc, binary = read_glb(BOX)
+        view = doc["bufferViews"][doc["images"][0]["bufferView"]]
+        png = binary[view.get("byteOffset", 0):view.get("byteOffset", 0) + view["byteLength"]]
+        (tmp_path / "tex.png").write_bytes(spoil(png))
+        (tmp_path / "box.bin").write_bytes(binary)
+        doc["buffers"] = [{"uri": "box.bin", "byteLength": len(binary)}]
+        doc["images"][0] = {"uri": "tex.png"}
+        path, label = tmp_path / "box.gltf", "tex.png"
+        path.write_text(json.dumps(doc))
+    with pytest.raises(MeshLoadError) as err:
+        load_mesh(path)
+    message = str(err.value)
+    assert message.startswith(f"{path}: ") and "\n" not in message
+    assert f"texture '{label}" in message and "cannot be decoded" in message
+    out, log = capfd.readouterr()
+    assert out == "" and log == ""               # nothing from trimesh or PIL on the terminal
+
+
+def test_a_malformed_stl_facet_normal_is_one_warning_not_a_logged_traceback(tmp_path, capfd):
+    facet = ("facet normal {n}\n outer loop\n  vertex 0 0 0\n  vertex 1 0 0\n  vertex {x} 1 0\n"
+             " endloop\nendfacet\n")
+    path = write(tmp_path / "bad_normal.stl", "solid t\n" + facet.format(n="0 0 x", x=0)
+                 + facet.format(n="0 0 1", x=1) + "endsolid t\n")
+    mesh = load_mesh(path)
+    assert len(mesh.faces) == 2 and np.allclose(mesh.vertices[mesh.faces[1, 2]], [1, 1, 0])
+    out, log = capfd.readouterr()
+    assert out == "" and log == ""
+    notes = [w for w in mesh.warnings if "facet normals" in w]
+    assert len(notes) == 1 and "cannot be read" in notes[0] and "\n" not in notes[0]
+
+
+def test_an_unsupported_extension_lists_the_mesh_and_the_volume_formats(tmp_path):
+    Image.new("RGB", (4, 4)).save(tmp_path / "image.png")
+    with pytest.raises(MeshLoadError) as err:
+        load_mesh(tmp_path / "image.png")
+    message = str(err.value)
+    for suffix in (".obj", ".ply", ".glb", ".gltf", ".stl", ".nii.gz", ".dcm", ".tif", ".npz"):
+        assert suffix in message
+    assert "DICOM" in message and "folder" in message
