@@ -145,6 +145,16 @@ def test_nifti_truncated(tmp_path):
     assert_error(tmp_path / "head.nii.gz", "NIfTI")
 
 
+def test_a_truncated_uncompressed_nifti_is_one_line(tmp_path):
+    """nibabel's "Expected N bytes, got M bytes from FILE\n - could the file be damaged?" came
+    out over two lines."""
+    data = np.random.default_rng(2).random((16, 16, 16)).astype(np.float32)
+    nib.save(nib.Nifti1Image(data, np.eye(4)), tmp_path / "full.nii")
+    (tmp_path / "cut.nii").write_bytes((tmp_path / "full.nii").read_bytes()[:352 + 5000])
+    message = assert_error(tmp_path / "cut.nii", "truncated", "damaged")
+    assert "\n" not in message and "  " not in message
+
+
 def test_non_finite_values_are_an_error(tmp_path):
     data = np.zeros((3, 4, 5), np.float32)
     data[0, 1, 2], data[2, 3, 4] = np.nan, np.inf

@@ -24,6 +24,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
+from fab.exchange.library_output import held_library_output
 from fab.exchange.volumes.detect import VOLUME_SUFFIXES, file_kind, folder_kind, is_volume_path
 from fab.exchange.volumes.model import Volume, VolumeLoadError, check_spacing, fail, finish
 
@@ -105,8 +106,9 @@ def load_volume(path: str | os.PathLike, *,
         raise fail(source, "no such file or folder")
     kind = None
     try:
-        kind = _kind_of(source, path)
-        reading = _reader(kind)(path)
+        with held_library_output() as notes:  # pydicom, nibabel, tifffile: nothing on stderr
+            kind = _kind_of(source, path)
+            reading = _reader(kind)(path)
     except VolumeLoadError:
         raise
     except ModuleNotFoundError as exc:
@@ -120,4 +122,6 @@ def load_volume(path: str | os.PathLike, *,
     except Exception as exc:  # never hand the caller a bare pydicom/nibabel/tifffile error
         raise fail(source, f"cannot be read as {_KIND_NAMES.get(kind, 'a volume')} "
                            f"({type(exc).__name__}: {exc})") from exc
-    return finish(source, reading, spacing_mm)
+    volume = finish(source, reading, spacing_mm)
+    volume.warnings.extend(f"{path.name or source}: {note}" for note in notes)
+    return volume

@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from fab.exchange.library_output import one_line
+
 __all__ = ["Volume", "VolumeLoadError", "Reading", "fail", "finish", "check_spacing",
            "unoriented_affine", "no_orientation_warning", "assumed_spacing_warning", "jsonable"]
 
@@ -26,8 +28,9 @@ class VolumeLoadError(ValueError):
 
 
 def fail(path: str | Path, problem: str) -> VolumeLoadError:
-    """The error for ``path`` (as the caller spelled it) with ``problem`` in plain words."""
-    return VolumeLoadError(f"{path}: {problem}")
+    """The error for ``path`` (as the caller spelled it) with ``problem`` in plain words, on one
+    line (library messages quoted in ``problem`` may hold line breaks: nibabel's do)."""
+    return VolumeLoadError(f"{path}: {one_line(problem)}")
 
 
 @dataclass
