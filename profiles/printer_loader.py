@@ -139,6 +139,12 @@ def _check_names(data: dict[str, Any], origin: dict[str, Path], path: Path) -> N
     if r["white_passes"] > 0 and "white" not in r["installed"]:
         raise fail("ribbons.white_passes", f"is {r['white_passes']} but 'white' is not in "
                                            "'ribbons.installed'")
+    passes = r["white_passes"] + len(r["colour"])
+    if not 0 < passes <= 7:
+        raise fail("ribbons.white_passes", f"and 'ribbons.colour' make {passes} passes per sheet "
+                                           f"({r['white_passes']} white + {len(r['colour'])} "
+                                           "colour); a sheet takes 1 to 7 (at most 7 cassettes, "
+                                           "as ppmtomd refuses more printing colours)")
     if dpi == 1200 and r["white_passes"] > 0:
         raise fail("raster.dpi", "cannot be 1200 when white is printed (white_passes > 0): the "
                                  "printer takes its scan pitch from the cassette barcode, so "

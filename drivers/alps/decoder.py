@@ -16,8 +16,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from drivers.alps.job import AlpsJob, Pass
-from drivers.alps.opcodes import (LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS, SELECT_CODE,
-                                  Compression, Resolution, TransferMode)
+from drivers.alps.opcodes import (CASSETTE_BARCODE, LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
+                                  SELECT_CODE, Compression, Resolution, TransferMode, dot_pitch)
 from drivers.alps.tokens import RglError, Token, tokenize
 
 __all__ = ["RglError", "Token", "DecodedPass", "DecodedJob", "tokenize", "decode_job"]
@@ -32,7 +32,10 @@ _DPI = {int(Resolution.from_dpi(d)): d for d in (300, 600, 1200)}
 
 @dataclass
 class DecodedPass:
-    """One pass read back: ink name, select code, flag, plane (page_length, page_width) bool."""
+    """One pass read back: ink name, select code, flag, plane (page_length, page_width) bool.
+
+    ``v_row`` is the row sent with ``V`` (the image's final row), None when the pass has none.
+    """
 
     ink: str
     code: int
@@ -40,6 +43,7 @@ class DecodedPass:
     plane: np.ndarray
     offset: int
     data_rows: int = 0
+    v_row: int | None = None
 
 
 @dataclass
@@ -64,12 +68,27 @@ class DecodedJob:
     reset: bool
     extra: list[tuple[str, tuple[int, ...]]] = field(default_factory=list)
 
+    @property
+    def row_dpi(self) -> int:
+        """Rows (feed direction) per inch: 600 for a 1200 x 600 job."""
+        return dot_pitch(self.dpi)[0]
+
+    @property
+    def col_dpi(self) -> int:
+        """Dots per inch across the sheet: 1200 for a 1200 x 600 job."""
+        return dot_pitch(self.dpi)[1]
+
     def to_job(self) -> AlpsJob:
-        """The :class:`AlpsJob` this decodes to (full-page planes), for round-trip comparison."""
+        """The :class:`AlpsJob` this decodes to, for round-trip comparison.
+
+        Planes are full-page, except that a pass with a ``V`` row ends there (``V`` marks the
+        image's final row), so re-encoding gives the same bytes.
+        """
         return AlpsJob(dpi=self.dpi, media=self.media, paper=self.paper,
                        page_width_dots=self.page_width_dots,
                        page_length_dots=self.page_length_dots,
-                       passes=[Pass(p.ink, p.plane) for p in self.passes],
+                       passes=[Pass(p.ink, p.plane if p.v_row is None else p.plane[:p.v_row + 1])
+                               for p in self.passes],
                        transfer_mode=self.transfer_mode, curl_correction=self.curl_correction,
                        cassettes=list(self.cassettes), x_shift=self.x_shift, y_shift=self.y_shift)
 
@@ -184,8 +203,30 @@ class _State:
         if len(row) > nbytes or (tail and len(row) == nbytes and row[-1] & (0xFF >> tail)):
             raise RglError(t.offset, f"row {self.row} is wider than the page ({self.width} dots)")
         self.packed[self.row, :len(row)] = np.frombuffer(row, np.uint8)
-        self.row, self.v_seen = self.row + 1, t.name == "last_row"
+        if t.name == "last_row":
+            self.passes[-1].v_row, self.v_seen = self.row, True
+        self.row += 1
         self.passes[-1].data_rows += 1
+
+    def check_cassettes(self) -> None:
+        """A multiPlane cassette list names the cassettes the passes use, and no others.
+
+        ppmtomd 1.6 lists one barcode per pass (a repeated white twice); a list of the distinct
+        cassettes is accepted too, as long as both name the same set.
+        """
+        if self.mode != TransferMode.MULTI_PLANE:
+            return
+        t = self.head["cassettes"]
+        listed = list(t.payload)
+        if t.values[1] or not 0 < len(listed) <= 7:
+            raise RglError(t.offset, f"cassette list {t.values}: 1 to 7 barcodes, second byte 00")
+        needed = {CASSETTE_BARCODE[p.ink] for p in self.passes if p.ink in CASSETTE_BARCODE}
+        unknown = {p.ink for p in self.passes if p.ink not in CASSETTE_BARCODE}
+        stray = (set(listed) - needed) if unknown else (set(listed) ^ needed)
+        if stray:
+            raise RglError(t.offset, f"cassette list {listed} does not name the cassettes of the "
+                           f"passes ({', '.join(p.ink for p in self.passes)}: "
+                           f"{sorted(needed)})")
 
 
 def decode_job(data: bytes, *, select_codes: Mapping[str, int] | None = None) -> DecodedJob:
@@ -197,7 +238,8 @@ def decode_job(data: bytes, *, select_codes: Mapping[str, int] | None = None) ->
     (select, rows), exactly one backfeed between consecutive passes; end raster; exactly one
     eject; leave RGL; optional reset (ppmtomd ``-noreset``). Flag 0x80 on the last pass only;
     rows only inside a pass, after a compression command, never past the page (rows, width,
-    padding bits); ``V``, when sent, is its pass's last row; never 1200 dpi with a spot ink.
+    padding bits); ``V``, when sent, is its pass's last row; never 1200 dpi with a spot ink; a
+    multiPlane cassette list names exactly the cassettes the passes use.
 
     Parameters
     ----------
@@ -260,6 +302,7 @@ def decode_job(data: bytes, *, select_codes: Mapping[str, int] | None = None) ->
     if spot and s.dpi != 600:
         raise RglError(s.head["resolution"].offset,
                        f"{s.dpi} dpi with spot ink(s) {', '.join(spot)} (must be 600 x 600)")
+    s.check_cassettes()
     if s.backfeeds != len(s.passes) - 1:  # guaranteed by the select/backfeed rules above
         raise RglError(len(data), f"{s.backfeeds} backfeeds for {len(s.passes)} passes")
     h = s.head

@@ -4,8 +4,10 @@ Every command comes from :mod:`drivers.alps.opcodes` through ``command_bytes``; 
 decides which commands, in which order, with which values:
 
 1. enter RGL; resolution (+ ppmtomd's stray NUL, ``stray_nul=True``); media; paper code; page
-   length; page width; cassette list (multiPlane only); x / y shift (only when > 0); curl
-   correction; transfer mode; start raster (``00``, as ppmtomd);
+   length; page width; cassette list (multiPlane only: one barcode per pass, in print order, as
+   ppmtomd 1.6 sends it); x / y shift (only when > 0); curl correction; transfer mode
+   (colourPlane for up to 4 passes, multiPlane for 5 to 7, counting repeated passes as ppmtomd
+   counts its printing colours); start raster (``00``, as ppmtomd);
 2. per pass: select (ink code, flag 0x80 on the last pass only), then its rows; one backfeed
    between consecutive passes (``passes - 1`` of them);
 3. end raster, the only eject, leave RGL, reset.
@@ -14,26 +16,51 @@ Rows (per pass, as ppmtomd does per plane): packed MSB-first, 1 = deposit; trail
 trimmed; an empty row is only counted, and the count goes out as one ``skip_rows`` just before
 the next data row; PackBits is used only when strictly shorter than the trimmed row; the
 compression command is sent whenever the mode changes, and the mode starts unset at every pass,
-so each pass's first data row carries it; the pass's final data row is sent with ``V``
-(``last_row``), the others with ``W``; trailing blank rows are never sent.
+so each pass's first data row carries it; rows go out with ``W``, except the image's final row
+(row ``H - 1`` of the plane), which goes out with ``V`` (``last_row``) when it holds data: as
+ppmtomd 1.6 does, a pass whose last row is blank has no ``V`` at all (``V`` is not moved up to
+the last data row); trailing blank rows are never sent.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 
 from drivers.alps.job import AlpsJob
-from drivers.alps.opcodes import (LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
+from drivers.alps.opcodes import (CASSETTE_BARCODE, LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
                                   RESOLUTION_STRAY_NUL, SELECT_CODE, Compression, Resolution,
                                   TransferMode, command_bytes)
 from drivers.alps.packbits import packbits_encode
 
-__all__ = ["encode_job", "encode_rows", "MAX_CASSETTES"]
+__all__ = ["encode_job", "encode_rows", "cassette_list", "transfer_mode_for", "MAX_CASSETTES",
+           "MAX_PASSES", "COLOUR_PLANE_MAX_PASSES"]
 
 MAX_CASSETTES = 7
-_COLOUR_PLANE_MAX_INKS = 4
+#: A sheet has at most 7 passes (ppmtomd refuses more printing colours; 7 cassettes at most).
+MAX_PASSES = 7
+#: colourPlane carries up to 4 passes; 5 to 7 go in multiPlane with a cassette list.
+COLOUR_PLANE_MAX_PASSES = 4
+
+
+def cassette_list(inks: Sequence[str]) -> list[int]:
+    """The multiPlane cassette list of passes with these inks: one barcode per pass, in order.
+
+    This is ppmtomd 1.6's form: two white passes list the white barcode twice.
+    """
+    try:
+        return [CASSETTE_BARCODE[i] for i in inks]
+    except KeyError as exc:
+        raise ValueError(f"no cassette barcode is known for ink {exc.args[0]!r}") from None
+
+
+def transfer_mode_for(n_passes: int) -> TransferMode:
+    """colourPlane up to :data:`COLOUR_PLANE_MAX_PASSES` passes, multiPlane above (ppmtomd)."""
+    if not 1 <= n_passes <= MAX_PASSES:
+        raise ValueError(f"a sheet has 1 to {MAX_PASSES} passes, not {n_passes}")
+    return (TransferMode.COLOUR_PLANE if n_passes <= COLOUR_PLANE_MAX_PASSES
+            else TransferMode.MULTI_PLANE)
 
 
 def _check(job: AlpsJob, codes: Mapping[str, int]) -> None:
@@ -67,18 +94,22 @@ def _check(job: AlpsJob, codes: Mapping[str, int]) -> None:
         raise ValueError(f"{job.dpi} dpi with spot ink(s) {', '.join(spot)}: the printer prints "
                          "spot inks at 600 dpi (scan pitch from the cassette barcode), so the job "
                          "must be 600 x 600")
-    inks = {p.ink for p in job.passes}
-    mode = job.transfer_mode
+    n, mode = len(job.passes), job.transfer_mode
+    if n > MAX_PASSES:
+        raise ValueError(f"{n} passes: a sheet takes at most {MAX_PASSES}")
     if mode == TransferMode.COLOUR_PLANE:
-        if len(inks) > _COLOUR_PLANE_MAX_INKS:
-            raise ValueError(f"colourPlane takes at most {_COLOUR_PLANE_MAX_INKS} inks, the job "
-                             f"has {len(inks)}: use multiPlane with a cassette list")
+        if n > COLOUR_PLANE_MAX_PASSES:
+            raise ValueError(f"colourPlane takes at most {COLOUR_PLANE_MAX_PASSES} passes, the "
+                             f"job has {n}: use multiPlane with a cassette list")
         if job.cassettes:
             raise ValueError("the cassette list is sent in multiPlane jobs only")
     elif mode == TransferMode.MULTI_PLANE:
-        if not 0 < len(job.cassettes) <= MAX_CASSETTES or len(inks) > MAX_CASSETTES:
-            raise ValueError(f"multiPlane needs a cassette list of 1..{MAX_CASSETTES} barcodes "
-                             f"and at most {MAX_CASSETTES} inks")
+        inks = [p.ink for p in job.passes]
+        expected = [CASSETTE_BARCODE.get(i) for i in inks]
+        if list(job.cassettes) != expected:
+            raise ValueError(f"multiPlane needs the cassette list of its passes, one barcode per "
+                             f"pass in print order ({', '.join(inks)}: {expected}), got "
+                             f"{list(job.cassettes)}")
     else:
         raise ValueError(f"transfer mode 0x{mode:02X} is not written by this encoder "
                          "(colourPlane 0x04 or multiPlane 0x08 only: both select each pass)")
@@ -95,7 +126,8 @@ def encode_rows(plane: np.ndarray) -> bytes:
     Returns
     -------
     bytes
-        Compression / skip / ``W`` / ``V`` commands; empty for a blank plane.
+        Compression / skip / ``W`` / ``V`` commands; empty for a blank plane. ``V`` only on
+        row ``rows - 1``, and only when that row holds data (ppmtomd 1.6).
     """
     packed = np.packbits(np.asarray(plane, dtype=bool), axis=1)   # MSB first
     nonzero = packed != 0
@@ -103,7 +135,7 @@ def encode_rows(plane: np.ndarray) -> bytes:
     if data_rows.size == 0:
         return b""
     ends = packed.shape[1] - np.argmax(nonzero[:, ::-1], axis=1)  # trim trailing zero bytes
-    last = int(data_rows[-1])
+    last = packed.shape[0] - 1                     # the image's final row: V (if it has data)
     out: list[bytes] = []
     mode, prev = None, -1
     for r in data_rows.tolist():

@@ -24,7 +24,7 @@ __all__ = [
     "Command", "COMMANDS", "BY_NAME", "ESC", "EJECT_BYTE", "LAST_PASS_FLAG", "Resolution", "SELECT_CODE",
     "CASSETTE_BARCODE", "TransferMode", "Compression", "MEDIA", "PAPER", "PAPER_MARGIN_DOTS",
     "LINK", "STATUS_LENGTH", "STATUS_HEADER", "StatusState", "STATUS_RECORDS", "HEAD_RECORD",
-    "MAX_CHUNK", "command_bytes",
+    "MAX_CHUNK", "command_bytes", "dot_pitch",
 ]
 
 ESC = 0x1B
@@ -144,6 +144,17 @@ class Resolution(IntEnum):
         return {300: cls.DPI_300, 600: cls.DPI_600, 1200: cls.DPI_1200x600}[int(dpi)]
 
 
+def dot_pitch(dpi: int) -> tuple[int, int]:
+    """(rows per inch, dots per inch across) of a job resolution: 1200 is 1200 x 600.
+
+    Code 04 doubles only the width: the head lays 1200 dots per inch across the sheet, the feed
+    still advances 600 lines per inch (spec 1.4: at 1200 the paper table doubles the width only).
+    """
+    if int(dpi) not in (300, 600, 1200):
+        raise ValueError(f"dpi must be 300, 600 or 1200, got {dpi}")
+    return (600, 1200) if int(dpi) == 1200 else (int(dpi), int(dpi))
+
+
 #: ``select_pass`` codes per ink (verified set from the spec).
 SELECT_CODE: dict[str, int] = {
     "black": 0x00, "cyan": 0x01, "magenta": 0x02, "yellow": 0x03,
@@ -152,11 +163,15 @@ SELECT_CODE: dict[str, int] = {
 }
 
 #: Cassette barcodes (a separate numbering, used in the cassette list and in status records).
+#: ``finish`` (the ink of select 0x0E) is 19, the Finish II cassette: that is the barcode
+#: ppmtomd 1.6 lists for it, in jobs people print with. The spec's table also has 17, the first
+#: Finish cassette, kept here as ``finish-1`` (a status record may show it); no job of this
+#: driver asks for it, since which select code prints it is not known.
 CASSETTE_BARCODE: dict[str, int] = {
     "black": 0, "yellow": 1, "magenta": 2, "cyan": 3, "based-white": 7,
     "metallic-gold": 8, "metallic-silver": 9, "metallic-red": 10, "metallic-blue": 11,
-    "ohp-yellow": 13, "ohp-magenta": 14, "ohp-cyan": 15, "white": 16, "finish": 17, "primer": 18,
-    "finish-2": 19, "econo-black": 23,
+    "ohp-yellow": 13, "ohp-magenta": 14, "ohp-cyan": 15, "white": 16, "finish-1": 17,
+    "primer": 18, "finish": 19, "econo-black": 23,
 }
 
 

@@ -30,10 +30,10 @@ from typing import Any
 
 import numpy as np
 
-from drivers.alps.encoder import encode_job
+from drivers.alps.encoder import MAX_PASSES, cassette_list, encode_job, transfer_mode_for
 from drivers.alps.film import RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE
 from drivers.alps.job import AlpsJob, Pass
-from drivers.alps.opcodes import CASSETTE_BARCODE, SELECT_CODE, TransferMode
+from drivers.alps.opcodes import SELECT_CODE, TransferMode
 from drivers.raster import sheet
 from drivers.raster.halftone import halftone as do_halftone
 from drivers.raster.separation import separate_uint8
@@ -83,6 +83,10 @@ def _check(printer: Any, inks: tuple[str, ...], mirror: bool) -> str:
                          "ribbons of the opcode table (white is set by white_passes)")
     if printer.white_passes and printer.dpi != 600:
         raise ValueError(f"printer {printer.id}: white needs 600 dpi, profile says {printer.dpi}")
+    if not 0 < len(inks) + int(printer.white_passes) <= MAX_PASSES:
+        raise ValueError(f"printer {printer.id}: {int(printer.white_passes)} white pass(es) and "
+                         f"{len(inks)} colour ink(s) make {len(inks) + int(printer.white_passes)} "
+                         f"passes; a sheet takes 1 to {MAX_PASSES}")
     if not (mirror and printer.white_passes):
         return "white"
     if getattr(printer, "based_white_code", None) is None:
@@ -167,14 +171,12 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
     order = pass_inks(printer, mirror)
     passes = [Pass(name, planes[name]) for name in order]
 
-    distinct = list(dict.fromkeys(order))
-    multi = len(distinct) > 4
+    mode = transfer_mode_for(len(order))           # multiPlane past 4 passes, as ppmtomd
     select_codes = ({white_ink: int(printer.based_white_code)} if white_ink != "white"
                     and printer.white_passes else {})
     job = AlpsJob(dpi=dpi, media=printer.media, paper=printer.paper,
                   page_width_dots=layout.page_cols, page_length_dots=layout.page_rows,
-                  passes=passes,
-                  transfer_mode=TransferMode.MULTI_PLANE if multi else TransferMode.COLOUR_PLANE,
-                  cassettes=[CASSETTE_BARCODE[i] for i in distinct] if multi else [])
+                  passes=passes, transfer_mode=mode,
+                  cassettes=cassette_list(order) if mode == TransferMode.MULTI_PLANE else [])
     coverage = {name: np.count_nonzero(p) / p.size for name, p in tile_planes.items()}
     return LayerPlan(job, planes, layout.tile_box, coverage, layout, select_codes)

@@ -2,8 +2,10 @@
 
 Each expected byte string is assembled from the spec's command list, not from the encoder, so
 these tests pin the grammar: header order, row trimming, PackBits only when strictly shorter,
-blank-row skips, compression-mode switches (reset at every pass), V on a pass's final data row,
-backfeeds between passes, the 0x80 flag on the last pass only and the single eject.
+blank-row skips, compression-mode switches (reset at every pass), V only on the image's final
+row and only when that row holds data (ppmtomd 1.6, spec 1.2), backfeeds between passes, the
+0x80 flag on the last pass only, the single eject, and the multiPlane cassette list with one
+barcode per pass (spec 1.1 item 5).
 """
 
 from __future__ import annotations
@@ -11,7 +13,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from drivers.alps.decoder import decode_job
+from drivers.alps.decoder import RglError, decode_job
 from drivers.alps.encoder import encode_job
 from drivers.alps.job import AlpsJob, Pass
 from drivers.alps.opcodes import TransferMode
@@ -44,9 +46,19 @@ def header(width: int, length: int, *, nul: bool = True, mode: int = 0x04,
             + hx("1B 2A 72 00 41"))                              # start raster
 
 
+def passes_bytes(codes: list[int], rows: bytes) -> bytes:
+    """Select (flag 0x80 on the last pass) + the same rows for each pass, backfeeds between."""
+    out = b""
+    for k, code in enumerate(codes):
+        flag = 0x80 if k == len(codes) - 1 else 0x00
+        out += (hx("1B 1A 00 00 0C") if k else b"") + bytes([0x1B, 0x1A, code, flag, 0x72]) + rows
+    return out
+
+
 # 16 x 3, two passes. White: row 0 = FF 00 -> trimmed to FF, raw (PackBits 00 FF is not
 # shorter); row 1 blank; row 2 = 0C 0C, raw (FF 0C is not strictly shorter), after a skip of 1,
-# sent with V. Cyan: row 0 blank; row 1 = AA AA, V (its final data row); row 2 trailing blank.
+# sent with V (row 2 is the image's final row). Cyan: row 0 blank; row 1 = AA AA, sent with W
+# (its last data row, but not the image's final row); row 2, the final row, is blank: no V.
 WHITE_16x3 = bits("1111111100000000", "0000000000000000", "0000110000001100")
 CYAN_16x3 = bits("0000000000000000", "1010101010101010", "0000000000000000")
 GOLDEN_16x3 = (
@@ -60,7 +72,7 @@ GOLDEN_16x3 = (
     + hx("1B 1A 01 80 72")                       # select cyan, last pass
     + hx("1B 2A 62 00 00 4D")                    # the mode starts unset again in a new pass
     + hx("1B 2A 62 01 00 59")
-    + hx("1B 2A 62 02 00 56 AA AA")
+    + hx("1B 2A 62 02 00 57 AA AA")
     + END)
 
 
@@ -82,8 +94,8 @@ def test_16x3_decodes_with_one_eject_despite_0c_bytes():
 
 # 64 x 6, one pass: PackBits / raw switching. Row 0 FF x 8 -> PackBits F9 FF; row 1 eight
 # different bytes -> raw (PackBits would be 9); row 2 blank; row 3 seven 00 then 01 ->
-# PackBits FA 00 00 01 after a skip of 1; row 4 F0 then zeros -> trimmed to F0, raw, V;
-# row 5 blank, never sent.
+# PackBits FA 00 00 01 after a skip of 1; row 4 F0 then zeros -> trimmed to F0, raw, W;
+# row 5 (the final row) blank, never sent, so no V in this job.
 ROWS_64 = [b"\xff" * 8, bytes.fromhex("123456789abcdef0"), bytes(8), bytes(7) + b"\x01",
            b"\xf0" + bytes(7), bytes(8)]
 PLANE_64 = np.unpackbits(np.frombuffer(b"".join(ROWS_64), np.uint8).reshape(6, 8), axis=1) > 0
@@ -92,7 +104,7 @@ BODY_64 = (
     + hx("1B 2A 62 02 00 4D") + hx("1B 2A 62 02 00 57 F9 FF")
     + hx("1B 2A 62 00 00 4D") + hx("1B 2A 62 08 00 57 12 34 56 78 9A BC DE F0")
     + hx("1B 2A 62 02 00 4D") + hx("1B 2A 62 01 00 59") + hx("1B 2A 62 04 00 57 FA 00 00 01")
-    + hx("1B 2A 62 00 00 4D") + hx("1B 2A 62 01 00 56 F0")
+    + hx("1B 2A 62 00 00 4D") + hx("1B 2A 62 01 00 57 F0")
     + END)
 
 
@@ -116,11 +128,7 @@ def test_multiplane_header_cassettes_and_shift_golden():
     row = hx("1B 2A 62 00 00 4D") + hx("1B 2A 62 01 00 56 80")
     expected = (header(8, 1, mode=0x08, extra="1B 26 6C 05 00 43 10 03 02 01 00"
                                              "1B 26 61 64 00 4C")
-                + hx("1B 1A 0B 00 72") + row + hx("1B 1A 00 00 0C")
-                + hx("1B 1A 01 00 72") + row + hx("1B 1A 00 00 0C")
-                + hx("1B 1A 02 00 72") + row + hx("1B 1A 00 00 0C")
-                + hx("1B 1A 03 00 72") + row + hx("1B 1A 00 00 0C")
-                + hx("1B 1A 00 80 72") + row + END)
+                + passes_bytes([0x0B, 0x01, 0x02, 0x03, 0x00], row) + END)
     assert encode_job(job) == expected
     d = decode_job(expected)
     assert d.cassettes == [16, 3, 2, 1, 0] and (d.x_shift, d.y_shift) == (100, 0)
@@ -140,3 +148,63 @@ def test_multiplane_header_cassettes_and_shift_golden():
 ])
 def test_packbits_golden(row, packed):
     assert packbits_encode(row) == hx(packed)
+
+
+def test_two_white_passes_make_a_multiplane_job_listing_white_twice():
+    """White twice, then C, M, Y: five passes, so multiPlane (ppmtomd counts passes, not
+    cassettes), and the cassette list has one barcode per pass in print order: white (16 =
+    0x10) twice, then cyan 3, magenta 2, yellow 1. The 2-row planes end in a blank row: no V."""
+    two = np.zeros((2, 8), bool)
+    two[0, :] = True                                              # FF, then a blank final row
+    inks = ["white", "white", "cyan", "magenta", "yellow"]
+    job = AlpsJob(600, "ohp", "a4", 8, 2, [Pass(i, two) for i in inks],
+                  transfer_mode=TransferMode.MULTI_PLANE, cassettes=[16, 16, 3, 2, 1])
+    row = hx("1B 2A 62 00 00 4D") + hx("1B 2A 62 01 00 57 FF")   # raw: PackBits 00 FF not shorter
+    expected = (header(8, 2, mode=0x08, extra="1B 26 6C 05 00 43 10 10 03 02 01")
+                + passes_bytes([0x0B, 0x0B, 0x01, 0x02, 0x03], row) + END)
+    assert encode_job(job) == expected
+    d = decode_job(expected)
+    assert d.cassettes == [16, 16, 3, 2, 1] and [p.v_row for p in d.passes] == [None] * 5
+
+
+@pytest.mark.parametrize("cassettes, match", [
+    ([16, 3, 2, 1], "cassette list of its passes"),               # white listed once
+    ([3, 16, 16, 2, 1], "cassette list of its passes"),           # not in print order
+])
+def test_the_encoder_writes_only_the_per_pass_cassette_list(cassettes, match):
+    one = np.ones((1, 8), bool)
+    inks = ["white", "white", "cyan", "magenta", "yellow"]
+    job = AlpsJob(600, "ohp", "a4", 8, 1, [Pass(i, one) for i in inks],
+                  transfer_mode=TransferMode.MULTI_PLANE, cassettes=cassettes)
+    with pytest.raises(ValueError, match=match):
+        encode_job(job)
+    colour = AlpsJob(600, "ohp", "a4", 8, 1, [Pass(i, one) for i in inks])   # 5 in colourPlane
+    with pytest.raises(ValueError, match="at most 4 passes"):
+        encode_job(colour)
+
+
+def test_the_decoder_takes_either_cassette_list_form_but_not_a_wrong_one():
+    """A reader takes what real drivers send: one barcode per pass (ppmtomd) or one per
+    cassette; a list naming a cassette no pass uses, or missing one, is refused."""
+    one = np.ones((1, 8), bool)
+    inks = ["white", "white", "cyan", "magenta", "yellow"]
+    data = encode_job(AlpsJob(600, "ohp", "a4", 8, 1, [Pass(i, one) for i in inks],
+                              transfer_mode=TransferMode.MULTI_PLANE,
+                              cassettes=[16, 16, 3, 2, 1]))
+    listed = hx("1B 26 6C 05 00 43 10 10 03 02 01")
+    assert data.count(listed) == 1
+    distinct = data.replace(listed, hx("1B 26 6C 04 00 43 10 03 02 01"))
+    assert decode_job(distinct).cassettes == [16, 3, 2, 1]
+    for bad in ("1B 26 6C 05 00 43 10 10 03 02 00", "1B 26 6C 03 00 43 10 03 02"):
+        with pytest.raises(RglError, match="does not name the cassettes"):
+            decode_job(data.replace(listed, hx(bad)))
+
+
+def test_finish_lists_the_finish_ii_barcode_as_ppmtomd():
+    """The glossy finish (select 0x0E) is listed as barcode 19 (Finish II), as ppmtomd 1.6
+    lists it; 17 (the first Finish cassette) is only a status name."""
+    from drivers.alps.encoder import cassette_list
+    from drivers.alps.status import ink_for_barcode
+
+    assert cassette_list(["white", "cyan", "magenta", "yellow", "finish"]) == [16, 3, 2, 1, 19]
+    assert ink_for_barcode(19) == "finish" and ink_for_barcode(17) == "finish-1"

@@ -55,7 +55,8 @@ def test_front_view_order_mode_and_round_trip(layer, make_printer, fake_tile):
     plan = plan_layer(layer, PITCH, make_printer(), fake_tile, 3)
     job = plan.job
     assert [p.ink for p in job.passes] == ["white", "white", "cyan", "magenta", "yellow"]
-    assert job.transfer_mode == TransferMode.COLOUR_PLANE and job.cassettes == []
+    # five passes of four cassettes: multiPlane, one barcode per pass (ppmtomd 1.6's form)
+    assert job.transfer_mode == TransferMode.MULTI_PLANE and job.cassettes == [16, 16, 3, 2, 1]
     assert (job.dpi, job.media, job.paper) == (600, "ohp", "a4")
     assert plan.tile_box_dots == (1986, 1200, 2400, 2400)
     d = decode_job(plan.encode())
@@ -77,6 +78,19 @@ def test_cmyk_with_white_is_multiplane_with_cassettes(layer, make_printer, fake_
     assert plan.job.cassettes == [16, 3, 2, 1, 0]
     d = decode_job(plan.encode())
     assert d.cassettes == [16, 3, 2, 1, 0] and d.backfeeds == 4
+
+
+def test_up_to_four_passes_are_colourplane_and_more_than_seven_are_refused(
+        layer, make_printer, fake_tile):
+    plan = plan_layer(layer, PITCH, make_printer(white_passes=1), fake_tile, 0)
+    assert [p.ink for p in plan.job.passes] == ["white", "cyan", "magenta", "yellow"]
+    assert plan.job.transfer_mode == TransferMode.COLOUR_PLANE and plan.job.cassettes == []
+    assert decode_job(plan.encode()).transfer_mode == TransferMode.COLOUR_PLANE
+    seven = plan_layer(layer, PITCH, make_printer(white_passes=4), fake_tile, 0)
+    assert seven.job.cassettes == [16, 16, 16, 16, 3, 2, 1]
+    with pytest.raises(ValueError, match="make 8 passes; a sheet takes 1 to 7"):
+        plan_layer(layer, PITCH, make_printer(white_passes=4, colour_inks=(
+            "cyan", "magenta", "yellow", "black")), fake_tile, 0)
 
 
 def test_reverse_view_with_white_needs_based_white(layer, make_printer, fake_tile):

@@ -48,9 +48,11 @@ def test_round_trip_bit_identical(rows, cols, n, seed):
         (job.transfer_mode, job.cassettes, job.x_shift, job.y_shift)
     assert d.ejects == 1 and d.backfeeds == n - 1
     assert [p.flag for p in d.passes] == [0] * (n - 1) + [0x80]
-    for original, decoded in zip(job.passes, back.passes):
+    for original, decoded in zip(job.passes, d.passes):
         assert decoded.ink == original.ink
         assert decoded.plane.shape == (rows + 3, cols)
+        # V marks the image's final row (row rows - 1), only when it holds data (ppmtomd)
+        assert decoded.v_row == (rows - 1 if original.plane[-1].any() else None)
         assert np.array_equal(decoded.plane[:rows], original.plane)
         assert not decoded.plane[rows:].any()
     assert encode_job(back) == encode_job(job)                   # and back again, same bytes
@@ -211,5 +213,5 @@ def test_rejects_single_plane_and_too_many_inks_for_colourplane():
         decode_job(once(data, cmd("transfer_mode", 4), cmd("transfer_mode", 0)))
     five = random_job(4, 16, 5, 0)
     five.transfer_mode, five.cassettes = TransferMode.COLOUR_PLANE, []
-    with pytest.raises(ValueError, match="at most 4 inks"):
+    with pytest.raises(ValueError, match="at most 4 passes"):
         encode_job(five)
