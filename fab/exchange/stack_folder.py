@@ -1,14 +1,16 @@
 """Stack folders: ``stack.json`` plus one RGBA PNG per layer (DESIGN section 3).
 
 Writing is atomic: the folder is built under a temporary name and renamed into place, so an
-interrupted ``compute`` never leaves a half-written stack. Reading validates the manifest and
-names the file and the field at fault.
+interrupted ``compute`` never leaves a half-written stack. Reading validates every field of the
+manifest (:mod:`fab.exchange.stack_manifest`) and every layer's PNG header before decoding it,
+and names the file and the field at fault in one line.
 """
 
 from __future__ import annotations
 
 import json
 import os
+import struct
 from pathlib import Path
 from typing import Any
 
@@ -16,9 +18,12 @@ import numpy as np
 from PIL import Image
 
 from fab.exchange.atomic import atomic_directory
-from fab.stack import KINDS, STACK_FORMAT, STACK_VERSION, Stack
+from fab.exchange.library_output import describe, held_library_output
+from fab.exchange.stack_manifest import (REQUIRED_FIELDS, LayerEntry, ManifestError,
+                                         check_manifest)
+from fab.stack import STACK_FORMAT, STACK_VERSION, Stack
 
-__all__ = ["write_stack", "read_stack", "StackFormatError", "layer_file_name"]
+__all__ = ["write_stack", "read_stack", "StackFormatError", "layer_file_name", "png_size"]
 
 
 class StackFormatError(ValueError):
@@ -94,57 +99,96 @@ def write_stack(stack: Stack, folder: str | os.PathLike, overwrite: bool = True)
     return folder
 
 
-_REQUIRED = ("format", "version", "kind", "width_px", "height_px", "pixel_pitch_mm", "layers",
-             "theta_max_deg", "tile", "model_to_stack", "source", "steps")
+#: Largest ``stack.json`` read: a manifest is a few kB; more means the file is not one.
+MAX_MANIFEST_BYTES = 64 << 20
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+
+
+def png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG file's IHDR chunk, without decoding anything.
+
+    Raises
+    ------
+    StackFormatError
+        The file is missing, unreadable, or does not start like a PNG file.
+    """
+    try:
+        with open(path, "rb") as fh:
+            head = fh.read(24)
+    except FileNotFoundError:
+        raise StackFormatError(f"{path}: not found") from None
+    except OSError as exc:
+        raise StackFormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
+    if len(head) < 24 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+        raise StackFormatError(f"{path}: not a PNG file (layer images are RGBA PNGs)")
+    width, height = struct.unpack(">II", head[16:24])
+    return width, height
+
+
+def _read_layer(folder: Path, entry: LayerEntry, width: int, height: int) -> np.ndarray:
+    """(height, width, 4) uint8 of one layer; its size is checked from the PNG header first,
+    so a header claiming a huge image is refused before anything is decoded."""
+    image_path = folder / entry.image
+    size = png_size(image_path)
+    if size != (width, height):
+        raise StackFormatError(f"{image_path}: {size[0]}x{size[1]} px, manifest says "
+                               f"{width}x{height}")
+    try:
+        with held_library_output(("PIL",)), Image.open(image_path) as im:
+            rgba = np.asarray(im.convert("RGBA"))
+    except Exception as exc:  # PIL: OSError, SyntaxError, zlib/struct errors, bomb errors
+        raise StackFormatError(f"{image_path}: cannot decode layer {entry.index} "
+                               f"({describe(exc)})") from None
+    if rgba.shape != (height, width, 4) or rgba.dtype != np.uint8:
+        raise StackFormatError(f"{image_path}: decodes to {rgba.shape} {rgba.dtype}, expected "
+                               f"{width}x{height} RGBA")
+    return rgba
+
+
+def _read_manifest(path: Path, folder: Path) -> Any:
+    try:
+        if path.stat().st_size > MAX_MANIFEST_BYTES:
+            raise StackFormatError(f"{path}: {path.stat().st_size} bytes, too large for a "
+                                   f"manifest (at most {MAX_MANIFEST_BYTES})")
+        return json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise StackFormatError(f"{path}: not found (is {folder} a stack folder?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
+        raise StackFormatError(f"{path}: not valid JSON ({describe(exc)})") from None
+    except OSError as exc:
+        raise StackFormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
 def read_stack(folder: str | os.PathLike) -> Stack:
-    """Read a stack folder written by :func:`write_stack` (or any tool following DESIGN 3)."""
+    """Read a stack folder written by :func:`write_stack` (or any tool following DESIGN 3).
+
+    Every field is checked (:func:`fab.exchange.stack_manifest.check_manifest`) and every layer
+    image's size is read from its PNG header and compared with the manifest before it is decoded.
+
+    Raises
+    ------
+    StackFormatError
+        One line naming the file (``stack.json`` or the layer image) and the field or the
+        problem.
+    """
     folder = Path(folder)
     path = folder / "stack.json"
+    data = _read_manifest(path, folder)
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise StackFormatError(f"{path}: not found (is {folder} a stack folder?)") from None
-    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
-        raise StackFormatError(f"{path}: not valid JSON ({exc})") from None
-    if not isinstance(data, dict):
-        raise StackFormatError(f"{path}: expected a JSON object")
-    for key in _REQUIRED:
-        if key not in data:
-            raise StackFormatError(f"{path}: missing field '{key}'")
-    if data["format"] != STACK_FORMAT:
-        raise StackFormatError(f"{path}: format is {data['format']!r}, expected {STACK_FORMAT!r}")
-    if data["version"] != STACK_VERSION:
-        raise StackFormatError(f"{path}: version {data['version']} is not supported (this program reads {STACK_VERSION})")
-    if data["kind"] not in KINDS:
-        raise StackFormatError(f"{path}: kind {data['kind']!r} is not one of {', '.join(KINDS)}")
-    images, z = [], []
-    for entry in sorted(data["layers"], key=lambda e: e["index"]):
-        image_path = folder / entry["image"]
-        try:
-            with Image.open(image_path) as im:
-                rgba = np.asarray(im.convert("RGBA"))
-        except (OSError, ValueError) as exc:
-            raise StackFormatError(f"{image_path}: cannot read layer {entry['index']} ({exc})") from None
-        if rgba.shape[:2] != (data["height_px"], data["width_px"]):
-            raise StackFormatError(
-                f"{image_path}: {rgba.shape[1]}x{rgba.shape[0]} px, manifest says "
-                f"{data['width_px']}x{data['height_px']}")
-        images.append(rgba)
-        z.append(float(entry["z_mm"]))
-    if not images:
-        raise StackFormatError(f"{path}: no layers")
-    known = set(_REQUIRED)
+        entries = check_manifest(data)
+    except ManifestError as exc:
+        raise StackFormatError(f"{path}: {exc}") from None
+    width, height = data["width_px"], data["height_px"]
+    images = [_read_layer(folder, entry, width, height) for entry in entries]
     return Stack(
         kind=data["kind"],
         images=images,
-        z_mm=np.asarray(z),
+        z_mm=np.array([entry.z_mm for entry in entries]),
         pixel_pitch_mm=float(data["pixel_pitch_mm"]),
         theta_max_deg=float(data["theta_max_deg"]),
         tile=data["tile"],
         model_to_stack=np.asarray(data["model_to_stack"], dtype=float).reshape(4, 4),
         source=data["source"],
         steps=data["steps"],
-        extra={k: v for k, v in data.items() if k not in known},
+        extra={k: v for k, v in data.items() if k not in REQUIRED_FIELDS},
     )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import os
 
 import numpy as np
@@ -109,3 +110,129 @@ def test_atomic_directory_never_takes_a_folder_created_meanwhile(tmp_path):
             (target / "theirs").write_text("theirs")
     assert (target / "theirs").read_text() == "theirs" and not (target / "mine").exists()
     assert [p.name for p in tmp_path.iterdir()] == ["job"]
+
+
+# --- the one validator: every field read is checked ----------------------------------------------
+
+def _edit(folder, change):
+    path = folder / "stack.json"
+    data = json.loads(path.read_text())
+    change(data)
+    path.write_text(json.dumps(data))      # NaN and Infinity as json.dumps writes them
+
+
+def _set(key, value):
+    return lambda d: d.__setitem__(key, value)
+
+
+def _layer(k, key, value=None, drop=False):
+    def change(d):
+        if drop:
+            del d["layers"][k][key]
+        else:
+            d["layers"][k][key] = value
+    return change
+
+
+def _png_header(width, height) -> bytes:
+    """The first bytes of a PNG whose IHDR claims width x height (RGBA, 8 bit), nothing else."""
+    import struct
+    import zlib
+
+    ihdr = struct.pack(">IIBBBBB", width, height, 8, 6, 0, 0, 0)
+    chunk = struct.pack(">I", 13) + b"IHDR" + ihdr + struct.pack(">I", zlib.crc32(b"IHDR" + ihdr))
+    return b"\x89PNG\r\n\x1a\n" + chunk
+
+
+#: name -> (damage, words the message holds); the field review's findings first (they raised
+#: TypeError, AttributeError, KeyError in print, or inf reached fab/evaluate.py)
+DAMAGES = {
+    "tile id not a string": (_set("tile", {"id": 7}), "'tile.id'"),
+    "tile a list": (_set("tile", []), "'tile' must be an object"),
+    "pitch null": (_set("pixel_pitch_mm", None), "'pixel_pitch_mm'"),
+    "layers a string": (_set("layers", "abc"), "'layers' must be a list"),
+    "layer without index": (_layer(1, "index", drop=True), "'layers[1]' has no 'index'"),
+    "z infinite": (_layer(2, "z_mm", math.inf), "'layers[2].z_mm'"),
+    "z minus infinity": (_layer(0, "z_mm", -math.inf), "'layers[0].z_mm'"),
+    "z not a number": (_layer(0, "z_mm", math.nan), "finite"),
+    "z not increasing": (_layer(2, "z_mm", 1.0), "depths must increase"),
+    "duplicate index": (_layer(2, "index", 1), "'layers[2].index' is 1"),
+    "index past the end": (_layer(2, "index", 3), "outside [0, 2]"),
+    "index a float": (_layer(0, "index", 0.5), "whole number"),
+    "index true": (_layer(1, "index", True), "whole number"),
+    "image outside the folder": (_layer(0, "image", "../layer_00.png"), "inside"),
+    "image absolute": (_layer(0, "image", "/etc/passwd"), "inside"),
+    "image a number": (_layer(0, "image", 3), "'layers[0].image'"),
+    "layer a list": (lambda d: d["layers"].__setitem__(0, [0, 0.0]), "'layers[0]'"),
+    "no layers": (_set("layers", []), "empty"),
+    "width a string": (_set("width_px", "16"), "'width_px'"),
+    "width zero": (_set("width_px", 0), "'width_px'"),
+    "width huge": (lambda d: d.update(width_px=1 << 31, height_px=1 << 31), "'width_px'"),
+    "too many pixels": (lambda d: d.update(width_px=60000, height_px=60000), "pixels per layer"),
+    "pitch negative": (_set("pixel_pitch_mm", -0.1), "'pixel_pitch_mm'"),
+    "pitch infinite": (_set("pixel_pitch_mm", math.inf), "'pixel_pitch_mm'"),
+    "theta 90": (_set("theta_max_deg", 90), "'theta_max_deg'"),
+    "theta a string": (_set("theta_max_deg", "42"), "'theta_max_deg'"),
+    "version true": (_set("version", True), "version"),
+    "kind a list": (_set("kind", ["surface"]), "kind"),
+    "matrix 3x3": (_set("model_to_stack", [[1, 0, 0], [0, 1, 0], [0, 0, 1]]), "4 x 4"),
+    "matrix with NaN": (lambda d: d["model_to_stack"][1].__setitem__(2, math.nan),
+                        "'model_to_stack[1][2]'"),
+    "source a string": (_set("source", "x.obj"), "'source'"),
+    "source file a number": (_set("source", {"file": 3}), "'source.file'"),
+    "steps a list": (_set("steps", []), "'steps'"),
+    "airlight wrong length": (lambda d: d["tile"].update(airlight={"A": [0.5, 0.5]}),
+                              "'tile.airlight.A'"),
+    "critical angle infinite": (lambda d: d["tile"].update(critical_angle_deg=math.inf),
+                                "'tile.critical_angle_deg'"),
+    "json nested too deep": (lambda d: d.update(steps=None), "not valid JSON"),
+}
+
+
+@pytest.mark.parametrize("name", list(DAMAGES))
+def test_damaged_manifests_are_refused_naming_the_file_and_the_field(tmp_path, name):
+    change, words = DAMAGES[name]
+    folder = tmp_path / "st"
+    write_stack(_stack(), folder)
+    _edit(folder, change)
+    if name == "json nested too deep":
+        (folder / "stack.json").write_text("[" * 100000 + "]" * 100000)
+    with pytest.raises(StackFormatError) as err:
+        read_stack(folder)
+    message = str(err.value)
+    assert message.startswith(f"{folder / 'stack.json'}: ") and "\n" not in message, message
+    assert words in message, message
+
+
+def test_a_png_header_claiming_a_huge_image_is_refused_before_decoding(tmp_path):
+    folder = tmp_path / "st"
+    write_stack(_stack(), folder)
+    (folder / "layer_01.png").write_bytes(_png_header(1 << 31, 1 << 31) + b"\0" * 64)
+    with pytest.raises(StackFormatError, match=r"layer_01.png: 2147483648x2147483648 px, "
+                                               r"manifest says 16x12"):
+        read_stack(folder)
+    (folder / "layer_01.png").write_bytes(b"GIF89a" + b"\0" * 64)
+    with pytest.raises(StackFormatError, match="layer_01.png: not a PNG file"):
+        read_stack(folder)
+
+
+def test_a_truncated_layer_png_is_refused_naming_it(tmp_path):
+    folder = tmp_path / "st"
+    write_stack(_stack(h=64, w=64), folder)
+    data = (folder / "layer_02.png").read_bytes()
+    (folder / "layer_02.png").write_bytes(data[:len(data) // 2])
+    with pytest.raises(StackFormatError, match=r"layer_02.png: cannot decode layer 2 \(") as err:
+        read_stack(folder)
+    assert "\n" not in str(err.value)
+
+
+def test_layers_in_any_order_and_unknown_fields_are_still_read(tmp_path):
+    folder = tmp_path / "st"
+    original = _stack()
+    write_stack(original, folder)
+    _edit(folder, lambda d: d.update(layers=d["layers"][::-1], note="kept"))
+    back = read_stack(folder)
+    np.testing.assert_allclose(back.z_mm, original.z_mm)
+    for a, b in zip(original.images, back.images):
+        np.testing.assert_array_equal(a, b)
+    assert back.extra["note"] == "kept"
