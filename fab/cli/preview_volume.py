@@ -4,7 +4,11 @@ For every view it renders the stack as it looks on a white light box (the produc
 layers' transmittances along each ray, :func:`fab.volume.render.backlit_view`, composed from
 the layers area-averaged to twice the preview's resolution and then averaged to it), and, when the source volume is at hand, casts the same rays through the source
 with the stack's transfer function (:func:`fab.volume.render.direct_volume_render`) and scores
-the difference (CIEDE2000 on the pixels that absorb). It writes ``VIEW_stack.png``,
+the difference (CIEDE2000 on the pixels that absorb). The source is checked against the
+manifest's record first (:func:`check_source`): a grid of another shape is refused when named
+with ``--source`` (and left out, with a note, when found through the manifest), other bytes on
+the same grid are rendered with a warning and ``source_matches_manifest: false`` in
+``scores.json``. It writes ``VIEW_stack.png``,
 ``VIEW_volume.png``, ``VIEW_delta_e.png``, ``contact_sheet.png`` and ``scores.json``, every file
 atomically.
 """
@@ -19,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["run_volume", "DEFAULT_PREVIEW_PX", "delta_e_image"]
+__all__ = ["run_volume", "DEFAULT_PREVIEW_PX", "delta_e_image", "check_source", "SourceMismatch"]
 
 DEFAULT_PREVIEW_PX = 384
 #: Views are composed at this many times the preview's resolution, then area-averaged to it.
@@ -55,19 +59,75 @@ def delta_e_image(delta_e: np.ndarray, mask: np.ndarray) -> np.ndarray:
     return out
 
 
+class SourceMismatch(ValueError):
+    """The volume given is not the one the stack was made from, in a way no rendering survives:
+    its grid has another shape, so ``steps.volume.index_to_stack`` does not place it."""
+
+
+def _shape_text(shape) -> str:
+    return " x ".join(str(int(n)) for n in shape)
+
+
+def check_source(stack, volume, path: Path) -> str | None:
+    """Compare a source volume with the manifest's ``source`` record.
+
+    Parameters
+    ----------
+    stack : Stack
+        Its ``source`` holds ``file``, ``sha256`` and (volume stacks) ``shape``.
+    volume : Volume
+        The volume about to be rendered.
+    path : Path
+        The file or folder it was read from.
+
+    Returns
+    -------
+    str or None
+        None when the bytes are those the stack was made from; else a warning: same grid,
+        other bytes (another export, an edited file): rendered and scored, and said.
+
+    Raises
+    ------
+    SourceMismatch
+        The grid's shape differs from the manifest's: the rendering would not line up.
+    """
+    from fab.cli.compute import file_sha256
+
+    record = stack.source if isinstance(stack.source, dict) else {}
+    made_from = record.get("file") or "its source"
+    shape = record.get("shape")
+    if shape is not None and list(volume.shape) != list(shape):
+        raise SourceMismatch(f"{path}: a {_shape_text(volume.shape)} volume, but the stack was "
+                             f"made from a {_shape_text(shape)} one ({made_from}): its rendering "
+                             "would not line up with the layers")
+    sha = record.get("sha256")
+    if sha and file_sha256(path) != sha:
+        return (f"{path}: not the file the stack was made from ({made_from}: its sha256 differs, "
+                f"the {_shape_text(volume.shape)} grid is the same); rendering and scoring it "
+                "anyway")
+    return None
+
+
 def _source_volume(stack, folder: Path, explicit: str | None):
-    """(Volume or None, note)."""
+    """(Volume or None, note, mismatch warning or None); raises SourceMismatch only for a
+    volume the user named (one found through the manifest is then left out, with a note)."""
     from fab.cli.preview import find_source
     from fab.exchange.volumes import VolumeLoadError, load_volume
 
     path, note = find_source(stack, folder, explicit)
     if path is None:
-        return None, note
+        return None, note, None
     spacing = (stack.steps or {}).get("spacing_override")
     try:
-        return load_volume(path, spacing_mm=None if spacing is None else tuple(spacing)), None
+        volume = load_volume(path, spacing_mm=None if spacing is None else tuple(spacing))
     except VolumeLoadError as exc:
-        return None, str(exc)
+        return None, str(exc), None
+    try:
+        return volume, None, check_source(stack, volume, path)
+    except SourceMismatch as exc:
+        if explicit:
+            raise
+        return None, str(exc), None
 
 
 class _Reference:
@@ -136,10 +196,16 @@ def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
     from fab.area_resample import area_resize
     from fab.volume.render import backlit_view, object_mask
 
-    volume, note = _source_volume(stack, folder, getattr(args, "mesh", None))
+    try:
+        volume, note, mismatch = _source_volume(stack, folder, getattr(args, "mesh", None))
+    except SourceMismatch as exc:
+        print(f"multilayer preview: error: {exc}", file=sys.stderr)
+        return 2
     if getattr(args, "mesh", None) and volume is None:
         print(f"multilayer preview: {note}", file=sys.stderr)
         return 2
+    if mismatch:
+        print(f"warning: {mismatch}", file=sys.stderr)
     reference = None
     if volume is not None:
         try:
@@ -195,7 +261,8 @@ def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
         report = {
             "stack": str(folder.resolve()), "kind": "volume",
             "source": None if volume is None else str(volume.path),
-            "source_note": note if reference is None else None,
+            "source_note": note if reference is None else mismatch,
+            "source_matches_manifest": None if reference is None else mismatch is None,
             "preview_px": [ph, pw], "preview_pitch_mm": pitch,
             "lighting": "white backlight, transmittance per channel, medium's own loss ignored",
             "object": "pixels where either image transmits less than 0.98 in some channel",

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import math
 
@@ -279,3 +280,43 @@ def test_a_hounsfield_preset_on_an_mr_volume_warns(tmp_path, capsys):
                  "--quiet"]) in (0, 2)
     err = capsys.readouterr().err
     assert "ct-bone has its window in Hounsfield units" in err and "arbitrary units" in err
+
+
+def test_preview_refuses_a_source_of_another_shape_and_warns_about_other_bytes(tmp_path, capsys):
+    """``preview --source OTHER`` rendered and scored a file whose sha256 and shape differed
+    from the manifest's without a word."""
+    _blob_npz(tmp_path / "blob.npz")
+    out = tmp_path / "stack"
+    assert main(["compute", str(tmp_path / "blob.npz"), "--out", str(out), "--layers", "3",
+                 "--resolution", "64", "--quiet"]) == 0
+    recorded = json.loads((out / "stack.json").read_text())["source"]
+    assert recorded["shape"] == [20, 26, 22]
+    capsys.readouterr()
+
+    np.savez(tmp_path / "other.npz", data=np.ones((8, 9, 10), np.float32))
+    code = main(["preview", str(out), "--views", "0,0", "--source", str(tmp_path / "other.npz")])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(err) == 1, err
+    assert str(tmp_path / "other.npz") in err[0]
+    assert "8 x 9 x 10" in err[0] and "20 x 26 x 22" in err[0]
+    assert not (out / "preview").exists()
+
+    values, affine = _blob_npz(tmp_path / "blob.npz")
+    np.savez(tmp_path / "edited.npz", data=values * 0.9, index_to_world=affine)
+    assert hashlib.sha256((tmp_path / "edited.npz").read_bytes()).hexdigest() != recorded["sha256"]
+    assert main(["preview", str(out), "--views", "0,0", "--source",
+                 str(tmp_path / "edited.npz")]) == 0
+    err = capsys.readouterr().err
+    warnings = [line for line in err.splitlines() if line.startswith("warning:")]
+    assert len(warnings) == 1 and "sha256 differs" in warnings[0] and "edited.npz" in warnings[0]
+    report = json.loads((out / "preview" / "scores.json").read_text())
+    assert report["source_matches_manifest"] is False and "sha256" in report["source_note"]
+
+    assert main(["preview", str(out), "--views", "0,0"]) == 0      # the manifest's own file
+    assert "warning:" not in capsys.readouterr().err
+    assert json.loads((out / "preview" / "scores.json").read_text())["source_matches_manifest"]
+
+    (tmp_path / "blob.npz").write_bytes((tmp_path / "other.npz").read_bytes())   # replaced
+    assert main(["preview", str(out), "--views", "0,0"]) == 0
+    err = capsys.readouterr().err
+    assert "made from a 20 x 26 x 22 one" in err and "stack only" in err
