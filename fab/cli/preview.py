@@ -105,6 +105,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         help="surface stacks: room light relative to the light the colours and the "
                              "tile calibration assume, linear (default: 1)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
+    parser.add_argument("--html", action=argparse.BooleanOptionalAction, default=True,
+                        help="also write stack.html, the interactive 3D preview to open in a "
+                             "browser (default: on; --no-html skips it)")
     parser.set_defaults(func=run)
     return parser
 
@@ -142,6 +145,19 @@ def nan_to_none(value):
     return value
 
 
+def _volume_page(stack, out: Path) -> int:
+    """Write the 3D preview of a volume stack; the exit code."""
+    from fab.cli.preview_html import write_stack_page
+
+    try:
+        page = write_stack_page(stack, out)
+    except OSError as exc:
+        print(f"multilayer preview: cannot write {out / 'stack.html'}: {exc}", file=sys.stderr)
+        return 1
+    print(f"wrote the 3D preview {page} ({page.stat().st_size / 1e6:.1f} MB): open it in a browser")
+    return 0
+
+
 def run(args: argparse.Namespace) -> int:
     """Run ``multilayer preview``; returns the exit code."""
     from fab.exchange.stack_folder import read_stack
@@ -160,7 +176,10 @@ def run(args: argparse.Namespace) -> int:
     if stack.kind == "volume":
         from fab.cli.preview_volume import run_volume
 
-        return run_volume(args, stack, folder, views)
+        code = run_volume(args, stack, folder, views)
+        if code == 0 and getattr(args, "html", True):
+            code = _volume_page(stack, Path(args.out) if getattr(args, "out", None) else folder / "preview")
+        return code
 
     from fab.cli.preview_surface import run_surface
 

@@ -6,8 +6,9 @@ light that gets past the layers in front and seen through the glass in front of 
 background behind the stack) and the printed colours as they are; when the source mesh is at
 hand, the mesh along the same rays, with cracks, ghosts and the colour error of both the look
 (raw, and adapted to a uniform gain and offset) and the printed colours. Writes
-``VIEW_look.png``, ``VIEW_printed.png``, ``VIEW_mesh.png``, ``contact_sheet.png`` and
-``scores.json``, every file atomically.
+``VIEW_look.png``, ``VIEW_printed.png``, ``VIEW_mesh.png``, ``contact_sheet.png``,
+``scores.json`` and ``stack.html`` (the interactive 3D preview, :mod:`fab.webview`), every file
+atomically.
 """
 
 from __future__ import annotations
@@ -138,7 +139,6 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     started = time.perf_counter()
     size = int(getattr(args, "preview_px", None) or DEFAULT_PREVIEW_PX)
     layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
-    stack.images = []  # the print-size images are no longer needed
     h, w = layers.shape
     rgba = printed_rgba(layers)
     z = np.asarray(stack.z_mm, np.float64)
@@ -148,6 +148,17 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     say(f"  layers on a {w} x {h} grid ({layers.pitch_mm * 1000:.0f} um cells), lit fraction: "
         f"{time.perf_counter() - started:.1f} s")
     out = Path(args.out) if getattr(args, "out", None) else folder / "preview"
+    if getattr(args, "html", True):
+        from fab.cli.preview_html import write_stack_page
+
+        try:
+            page = write_stack_page(stack, out, mesh, room, lit)
+        except OSError as exc:
+            print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
+            return 1
+        say(f"  3D preview: {page} ({page.stat().st_size / 1e6:.1f} MB), "
+            f"{time.perf_counter() - started:.1f} s")
+    stack.images = []  # the print-size images are no longer needed
     thumb = int(getattr(args, "thumb", 256) or 256)
     background = preview.checkerboard(h, w)
     cells, masks, captions, rows = [], [], [], []
@@ -215,5 +226,6 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
         print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
         return 1
     print(_table(rows, mesh is not None))
-    print(f"wrote {len(views)} views, contact_sheet.png and scores.json to {out}")
+    print(f"wrote {len(views)} views, contact_sheet.png and scores.json to {out}"
+          + ("; open stack.html in a browser to turn the stack in 3D" if getattr(args, "html", True) else ""))
     return 0

@@ -1,0 +1,87 @@
+"""``preview/stack.html``: the interactive 3D preview written by ``multilayer preview``.
+
+Builds the page's inputs from a stack folder already read (:func:`page_stack`) and writes the
+page atomically (:func:`write_stack_page`); the page itself is :mod:`fab.webview.page`.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["page_stack", "write_stack_page", "LIT_PX"]
+
+#: Longer side of the lit-fraction images the page carries (the lit fraction is smooth).
+LIT_PX = 512
+
+
+def _surface_layers(stack, size: int):
+    from fab.appearance.stack_look import look_layers
+    from fab.colour import linear_to_srgb, to_uint8
+
+    layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
+    rgba = np.zeros(layers.alpha.shape + (4,), np.uint8)
+    rgba[..., :3] = to_uint8(linear_to_srgb(layers.colour))
+    rgba[..., 3] = to_uint8(layers.alpha)
+    return layers, list(rgba)
+
+
+def _volume_layers(stack, size: int):
+    from fab.area_resample import area_resize
+    from fab.appearance.stack_look import preview_grid
+    from fab.volume.encoding import rgba_to_transmittance, transmittance_to_rgba
+
+    h, w = preview_grid(stack.height_px, stack.width_px, size)
+    if (h, w) == (stack.height_px, stack.width_px):
+        return list(stack.images), stack.pixel_pitch_mm
+    out = [transmittance_to_rgba(area_resize(rgba_to_transmittance(im), h, w)) for im in stack.images]
+    return out, stack.pixel_pitch_mm * stack.width_px / w
+
+
+def page_stack(stack, room=None, max_px: int | None = None, lit=None):
+    """The :class:`fab.webview.page.PageStack` of a stack read from its folder.
+
+    ``lit`` is the stack's :class:`fab.appearance.lit.LitFraction` when the caller already has it
+    (its working grid does not depend on the grid it was computed from); otherwise it is
+    computed here, with the inter-reflection fill."""
+    from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
+    from fab.appearance.stack_look import preview_grid, tile_airlight, tile_light_cone_rad
+    from fab.webview.page import MAX_PAGE_PX, PageStack
+
+    size = int(max_px or MAX_PAGE_PX)
+    model = tile_airlight(stack.tile)
+    airlight = None if model is None else {"A": np.asarray(model.A).tolist(),
+                                           "sigma_per_mm": np.asarray(model.sigma_per_mm).tolist(),
+                                           "beta_per_mm": np.asarray(model.beta_per_mm).tolist()}
+    z = np.asarray(stack.z_mm, np.float64)
+    lit = None
+    if stack.kind == "volume":
+        layers, pitch = _volume_layers(stack, size)
+        airlight = None
+    else:
+        grid, layers = _surface_layers(stack, size)
+        pitch = grid.pitch_mm
+        if len(z) > 1:
+            cone = tile_light_cone_rad(stack.tile, stack.theta_max_deg)
+            fraction = lit if lit is not None else \
+                lit_fraction(grid.alpha, z, pitch, cone).with_fill(INTER_REFLECTION_FILL)
+            lh, lw = preview_grid(grid.shape[0], grid.shape[1], LIT_PX)
+            lit = fraction.resampled(lh, lw)
+    tile = stack.tile if isinstance(stack.tile, dict) else {}
+    light = (1.0, 1.0, 1.0) if room is None else tuple(float(v) for v in room.light)
+    background = (0.0, 0.0, 0.0) if room is None else tuple(float(v) for v in room.background)
+    title = f"{tile.get('id', 'stack')}: {len(z)} layers" + (
+        f" of {Path(str((stack.source or {}).get('file', ''))).name}" if isinstance(stack.source, dict) else "")
+    return PageStack(stack.kind, layers, pitch, z, float(stack.theta_max_deg), tile, airlight, lit,
+                     light, background, title)
+
+
+def write_stack_page(stack, out: Path, mesh_in_stack=None, room=None, lit=None) -> Path:
+    """Write ``out/stack.html`` atomically; returns its path."""
+    from fab.exchange.atomic import atomic_write_text
+    from fab.webview.page import build_page
+
+    path = Path(out) / "stack.html"
+    atomic_write_text(path, build_page(page_stack(stack, room, lit=lit), mesh_in_stack))
+    return path
