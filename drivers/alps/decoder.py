@@ -17,7 +17,7 @@ import numpy as np
 
 from drivers.alps.job import AlpsJob, Pass
 from drivers.alps.opcodes import (CASSETTE_BARCODE, LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
-                                  SELECT_CODE, Compression, Resolution, TransferMode, dot_pitch)
+                                  SELECT_CODE, Compression, DotPitch, Resolution, TransferMode)
 from drivers.alps.tokens import RglError, Token, tokenize
 
 __all__ = ["RglError", "Token", "DecodedPass", "DecodedJob", "tokenize", "decode_job"]
@@ -47,8 +47,11 @@ class DecodedPass:
 
 
 @dataclass
-class DecodedJob:
-    """Everything a job says. Shifts in dots; ``extra``: (name, values) of optional commands."""
+class DecodedJob(DotPitch):
+    """Everything a job says. Shifts in dots; ``extra``: (name, values) of optional commands.
+
+    ``row_dpi`` / ``col_dpi``: rows per inch and dots per inch across (600, 1200 at 1200 dpi).
+    """
 
     dpi: int
     media: str
@@ -67,16 +70,6 @@ class DecodedJob:
     backfeeds: int
     reset: bool
     extra: list[tuple[str, tuple[int, ...]]] = field(default_factory=list)
-
-    @property
-    def row_dpi(self) -> int:
-        """Rows (feed direction) per inch: 600 for a 1200 x 600 job."""
-        return dot_pitch(self.dpi)[0]
-
-    @property
-    def col_dpi(self) -> int:
-        """Dots per inch across the sheet: 1200 for a 1200 x 600 job."""
-        return dot_pitch(self.dpi)[1]
 
     def to_job(self) -> AlpsJob:
         """The :class:`AlpsJob` this decodes to, for round-trip comparison.

@@ -30,8 +30,8 @@ import numpy as np
 from drivers.alps.decoder import DecodedJob
 from fab.colour import linear_to_srgb
 
-__all__ = ["render_film", "render_reflected", "RIBBON_TRANSMITTANCE", "WHITE_TRANSMITTANCE",
-           "WHITE_REFLECTANCE", "WHITE_INKS"]
+__all__ = ["render_film", "render_reflected", "square_dpi", "RIBBON_TRANSMITTANCE",
+           "WHITE_TRANSMITTANCE", "WHITE_REFLECTANCE", "WHITE_INKS"]
 
 #: One pass of light through one dot of a colour ribbon, linear (R, G, B). Nominal values.
 RIBBON_TRANSMITTANCE: dict[str, tuple[float, float, float]] = {
@@ -57,43 +57,62 @@ def _colour(ink: str) -> np.ndarray:
                          f"{', '.join(RIBBON_TRANSMITTANCE)})") from None
 
 
+def square_dpi(decoded: DecodedJob) -> int:
+    """The finest square-pixel resolution a job can be pictured at: its rows per inch.
+
+    600 for 600 and 1200 x 600 jobs (a 1200 x 600 picture averages each pair of dots across),
+    300 for 300 dpi jobs.
+    """
+    return min(decoded.row_dpi, decoded.col_dpi)
+
+
+def _factors(decoded: DecodedJob, dpi_out: int | None) -> tuple[int, int]:
+    """Dots per output pixel (down, across) for square pixels at ``dpi_out`` (None: 1, 1)."""
+    if dpi_out is None:
+        return 1, 1
+    row_dpi, col_dpi = decoded.row_dpi, decoded.col_dpi
+    if int(dpi_out) != dpi_out or not 0 < dpi_out <= row_dpi or row_dpi % dpi_out \
+            or col_dpi % dpi_out:
+        pitch = f"{col_dpi} x {row_dpi}" if col_dpi != row_dpi else f"{row_dpi}"
+        raise ValueError(f"dpi_out must divide the job's {pitch} dpi in both directions (at "
+                         f"most {row_dpi}), got {dpi_out}")
+    return row_dpi // int(dpi_out), col_dpi // int(dpi_out)
+
+
 def _render(decoded: DecodedJob, dpi_out: int | None, box: Box | None,
             colour: Callable[[list[str]], np.ndarray]) -> np.ndarray:
     """Render strip by strip: ``colour(inks present at a dot)`` gives its linear RGB.
 
     Every combination of passes is evaluated once into a table indexed by the dot's pass bits,
     then each strip is looked up, box-filtered (linear light) to ``dpi_out`` and stored, so a
-    downsampled page never exists at full resolution.
+    downsampled page never exists at full resolution. Output pixels are square: a 1200 x 600
+    job averages ``1200 / dpi_out`` dots across and ``600 / dpi_out`` rows down per pixel.
     """
     r0, c0, rows, cols = box or (0, 0, decoded.page_length_dots, decoded.page_width_dots)
-    f = 1
-    if dpi_out is not None and dpi_out != decoded.dpi:
-        if dpi_out > decoded.dpi or decoded.dpi % dpi_out:
-            raise ValueError(f"dpi_out must divide the job's {decoded.dpi} dpi, got {dpi_out}")
-        f = decoded.dpi // dpi_out
+    fy, fx = _factors(decoded, dpi_out)
     inks = [p.ink for p in decoded.passes]
     if len(inks) > 16:
         raise ValueError(f"{len(inks)} passes: the renderer handles at most 16")
     lut = np.array([colour([i for k, i in enumerate(inks) if code >> k & 1])
                     for code in range(1 << len(inks))], np.float32).reshape(-1, 3)
-    rows, cols = (rows // f) * f, (cols // f) * f
-    out = np.empty((rows // f, cols // f, 3), np.float32)
-    step = max(1, _CHUNK_ROWS // f) * f
+    rows, cols = (rows // fy) * fy, (cols // fx) * fx
+    out = np.empty((rows // fy, cols // fx, 3), np.float32)
+    step = max(1, _CHUNK_ROWS // fy) * fy
     for top in range(0, rows, step):
         n = min(step, rows - top)
         code = np.zeros((n, cols), np.uint16)
         for k, p in enumerate(decoded.passes):
             code |= p.plane[r0 + top:r0 + top + n, c0:c0 + cols].astype(np.uint16) << k
-        if f > 1:
+        if fy * fx > 1:
             # per output pixel, count the dots of each pass combination, then mix the table:
             # the box filter without ever expanding the strip to RGB at full resolution
-            br, bc = n // f, cols // f
-            block = (np.arange(n)[:, None] // f) * bc + (np.arange(cols)[None, :] // f)
+            br, bc = n // fy, cols // fx
+            block = (np.arange(n)[:, None] // fy) * bc + (np.arange(cols)[None, :] // fx)
             counts = np.bincount((block * len(lut) + code).ravel(), minlength=br * bc * len(lut))
-            lin = (counts.reshape(br * bc, len(lut)) @ lut / (f * f)).reshape(br, bc, 3)
+            lin = (counts.reshape(br * bc, len(lut)) @ lut / (fy * fx)).reshape(br, bc, 3)
         else:
             lin = lut[code]
-        out[top // f:(top + n) // f] = lin
+        out[top // fy:(top + n) // fy] = lin
     return np.asarray(linear_to_srgb(out), dtype=np.float32)
 
 
@@ -105,7 +124,9 @@ def render_film(decoded: DecodedJob, dpi_out: int | None = None, *,
     ----------
     decoded : DecodedJob
     dpi_out : int, optional
-        Box-filter (in linear light) down to this resolution (must divide the job's dpi).
+        Box-filter (in linear light) to square pixels at this resolution; it must divide the
+        job's rows per inch and dots per inch across (600 and 1200 for a 1200 x 600 job). None:
+        one pixel per dot (for 1200 x 600, dots twice as tall as wide).
     box : (row0, col0, rows, cols), optional
         Render only this part of the page (dots), e.g. a plan's ``tile_box_dots``.
 
@@ -131,7 +152,9 @@ def render_reflected(decoded: DecodedJob, dpi_out: int | None = None, *,
     ----------
     decoded : DecodedJob
     dpi_out : int, optional
-        Box-filter (in linear light) down to this resolution (must divide the job's dpi).
+        Box-filter (in linear light) to square pixels at this resolution; it must divide the
+        job's rows per inch and dots per inch across (600 and 1200 for a 1200 x 600 job). None:
+        one pixel per dot (for 1200 x 600, dots twice as tall as wide).
     box : (row0, col0, rows, cols), optional
         Render only this part of the page (dots).
     background : float or (3,) float

@@ -24,7 +24,7 @@ __all__ = [
     "Command", "COMMANDS", "BY_NAME", "ESC", "EJECT_BYTE", "LAST_PASS_FLAG", "Resolution", "SELECT_CODE",
     "CASSETTE_BARCODE", "TransferMode", "Compression", "MEDIA", "PAPER", "PAPER_MARGIN_DOTS",
     "LINK", "STATUS_LENGTH", "STATUS_HEADER", "StatusState", "STATUS_RECORDS", "HEAD_RECORD",
-    "MAX_CHUNK", "command_bytes", "dot_pitch",
+    "MAX_CHUNK", "command_bytes", "dot_pitch", "DotPitch",
 ]
 
 ESC = 0x1B
@@ -153,6 +153,22 @@ def dot_pitch(dpi: int) -> tuple[int, int]:
     if int(dpi) not in (300, 600, 1200):
         raise ValueError(f"dpi must be 300, 600 or 1200, got {dpi}")
     return (600, 1200) if int(dpi) == 1200 else (int(dpi), int(dpi))
+
+
+class DotPitch:
+    """Mixin for anything with a job resolution ``dpi``: its ``row_dpi`` and ``col_dpi``."""
+
+    dpi: int
+
+    @property
+    def row_dpi(self) -> int:
+        """Rows (feed direction) per inch: 600 for a 1200 x 600 job."""
+        return dot_pitch(self.dpi)[0]
+
+    @property
+    def col_dpi(self) -> int:
+        """Dots per inch across the sheet: 1200 for a 1200 x 600 job."""
+        return dot_pitch(self.dpi)[1]
 
 
 #: ``select_pass`` codes per ink (verified set from the spec).

@@ -147,16 +147,17 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
     white_ink = _check(printer, tuple(printer.colour_inks), mirror)
     layout = sheet.layout_sheet(tile.width_mm, tile.height_mm, printer.dpi, printer.paper, mirror)
     shape, dpi = (layout.tile_rows, layout.tile_cols), printer.dpi
+    pitch = (layout.row_dpi, layout.col_dpi)       # 1200 dpi is 1200 across, 600 rows per inch
 
     ink = rgba[..., 3] >= 128
-    mask = sheet.resample_nearest(ink, pixel_pitch_mm, shape, dpi, fill=False)
+    mask = sheet.resample_nearest(ink, pixel_pitch_mm, shape, pitch, fill=False)
     tile_planes: dict[str, np.ndarray] = {}
     if inks and mask.any():
         # each distinct colour is separated once; the coverage is kept where there is ink
         cov = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
         stack = np.where(ink[..., None], np.stack([cov[i] for i in inks], axis=-1),
                          np.float32(0))
-        dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, dpi, valid=ink)
+        dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, pitch, valid=ink)
         for k, name in enumerate(inks):
             seed = 1000 * layer_index + SELECT_CODE[name]
             tile_planes[name] = do_halftone(dots[..., k] * mask, method, seed) & mask

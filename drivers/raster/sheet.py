@@ -4,7 +4,11 @@ Coordinates are dots at the printer's dpi, rows down the feed direction, on the 
 printable area the job's page length and width describe; its corner sits
 ``PAPER_MARGIN_DOTS`` = (left, top) from the paper's corner, which is how the margins are
 respected: nothing is drawn outside the page, and :attr:`SheetLayout.paper_offset_mm` says where
-the tile lands on the paper).
+the tile lands on the paper). Rows and dots across need not have the same pitch: 1200 dpi (RGL
+code 04) is 1200 x 600, 1200 dots per inch across the sheet and 600 rows per inch down it
+(:func:`drivers.alps.opcodes.dot_pitch`), so every length is turned into rows with
+:attr:`SheetLayout.row_dpi` and into columns with :attr:`SheetLayout.col_dpi`. Wherever a
+function takes ``dpi``, it takes either one number (square dots) or ``(row_dpi, col_dpi)``.
 
 *Viewer coordinates* are the page as the viewer of the finished model sees it. Everything (tile
 image, registration crosses, corner mark, label text) is laid out there; a mirrored film (printed
@@ -26,7 +30,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 from scipy import ndimage
 
-from drivers.alps.opcodes import PAPER, PAPER_MARGIN_DOTS
+from drivers.alps.opcodes import PAPER, PAPER_MARGIN_DOTS, DotPitch, dot_pitch
 
 __all__ = ["SheetLayout", "page_dots", "layout_sheet", "resample_nearest", "resample_bilinear",
            "choke", "marks_plane", "place", "GAP_MM", "ARM_MM"]
@@ -35,6 +39,14 @@ MM_PER_INCH = 25.4
 GAP_MM = 2.0      # clear space between the tile edge and any mark
 ARM_MM = 3.0      # half length of a registration cross arm
 LINE_MM = 0.127   # mark line width (3 dots at 600 dpi)
+
+
+Dpi = float | tuple[float, float]
+
+
+def _pitch(dpi: Dpi) -> tuple[float, float]:
+    """(row_dpi, col_dpi) from one number (square dots) or a pair."""
+    return (dpi[0], dpi[1]) if isinstance(dpi, tuple) else (dpi, dpi)
 
 
 def page_dots(paper: str, dpi: int) -> tuple[int, int]:
@@ -49,8 +61,11 @@ def page_dots(paper: str, dpi: int) -> tuple[int, int]:
 
 
 @dataclass(frozen=True)
-class SheetLayout:
-    """Where the tile lies on the page (dots; see the module docstring for the coordinates)."""
+class SheetLayout(DotPitch):
+    """Where the tile lies on the page (dots; see the module docstring for the coordinates).
+
+    ``row_dpi`` / ``col_dpi``: rows per inch and dots per inch across (600, 1200 at 1200 dpi).
+    """
 
     dpi: int
     paper: str
@@ -72,9 +87,9 @@ class SheetLayout:
     def paper_offset_mm(self) -> tuple[float, float]:
         """(x, y) of the tile box's top-left corner from the paper's top-left corner, mm."""
         left, top = PAPER_MARGIN_DOTS.get(self.paper, PAPER_MARGIN_DOTS["default"])
-        scale = 600 / self.dpi
         r0, c0, _, _ = self.tile_box
-        return ((left + c0 * scale) * MM_PER_INCH / 600, (top + r0 * scale) * MM_PER_INCH / 600)
+        return ((left / 600 + c0 / self.col_dpi) * MM_PER_INCH,
+                (top / 600 + r0 / self.row_dpi) * MM_PER_INCH)
 
 
 def _dots(mm: float, dpi: int) -> int:
@@ -83,44 +98,53 @@ def _dots(mm: float, dpi: int) -> int:
 
 def layout_sheet(width_mm: float, height_mm: float, dpi: int, paper: str,
                  mirror: bool = False) -> SheetLayout:
-    """Centre a tile of the given size (mm) on the page, with room for the marks around it."""
+    """Centre a tile of the given size (mm) on the page, with room for the marks around it.
+
+    ``dpi`` is the job's resolution (300, 600 or 1200 = 1200 x 600): heights become rows at its
+    row pitch, widths columns at its column pitch.
+    """
     rows, cols = page_dots(paper, dpi)
-    th, tw = _dots(height_mm, dpi), _dots(width_mm, dpi)
-    room = _dots(GAP_MM + 2 * ARM_MM, dpi)
-    if th + 2 * room > rows or tw + 2 * room > cols:
+    row_dpi, col_dpi = dot_pitch(dpi)
+    th, tw = _dots(height_mm, row_dpi), _dots(width_mm, col_dpi)
+    room_r, room_c = _dots(GAP_MM + 2 * ARM_MM, row_dpi), _dots(GAP_MM + 2 * ARM_MM, col_dpi)
+    if th + 2 * room_r > rows or tw + 2 * room_c > cols:
+        size = f"{col_dpi} x {row_dpi}" if col_dpi != row_dpi else f"{dpi}"
         raise ValueError(f"a {width_mm:g} x {height_mm:g} mm tile and its marks "
-                         f"({tw + 2 * room} x {th + 2 * room} dots) do not fit the {paper} page "
-                         f"({cols} x {rows} dots at {dpi} dpi)")
+                         f"({tw + 2 * room_c} x {th + 2 * room_r} dots) do not fit the {paper} "
+                         f"page ({cols} x {rows} dots at {size} dpi)")
     return SheetLayout(dpi, paper, rows, cols, th, tw, (rows - th) // 2, (cols - tw) // 2, mirror)
 
 
 def _centres(n_out: int, pitch_mm: float, dpi: int) -> np.ndarray:
-    """Dot centres in layer-pixel units (pixel k spans [k, k + 1))."""
+    """Dot centres in layer-pixel units (pixel k spans [k, k + 1)), along one axis."""
     return (np.arange(n_out) + 0.5) * (MM_PER_INCH / dpi) / pitch_mm
 
 
 def resample_nearest(values: np.ndarray, pitch_mm: float, shape: tuple[int, int],
-                     dpi: int, fill=0) -> np.ndarray:
+                     dpi: Dpi, fill=0) -> np.ndarray:
     """Nearest-neighbour resampling of a (h, w, ...) layer array to ``shape`` dots.
 
     The tile's corner is the layer's pixel (0, 0) corner; dots past the image get ``fill``.
+    ``dpi``: square dots, or (row_dpi, col_dpi).
     """
     values = np.asarray(values)
-    ri = np.floor(_centres(shape[0], pitch_mm, dpi)).astype(np.int64)
-    ci = np.floor(_centres(shape[1], pitch_mm, dpi)).astype(np.int64)
+    row_dpi, col_dpi = _pitch(dpi)
+    ri = np.floor(_centres(shape[0], pitch_mm, row_dpi)).astype(np.int64)
+    ci = np.floor(_centres(shape[1], pitch_mm, col_dpi)).astype(np.int64)
     out = values[np.minimum(ri, values.shape[0] - 1)][:, np.minimum(ci, values.shape[1] - 1)]
     out[ri >= values.shape[0]] = fill
     out[:, ci >= values.shape[1]] = fill
     return out
 
 
-def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int], dpi: int,
+def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int], dpi: Dpi,
                       valid: np.ndarray | None = None) -> np.ndarray:
     """Bilinear resampling of (h, w, C) float channels (colour or ink coverage) to dots.
 
     Pixels where ``valid`` is False (no ink: their colour means nothing) first take the value of
     the nearest valid pixel, so edges are not pulled towards it. When a dot is larger than 1.5
-    layer pixels the layer is box-filtered first (area average). Returns (rows, cols, C) float32.
+    layer pixels the layer is box-filtered first (area average), along each axis by its own
+    pitch. ``dpi``: square dots, or (row_dpi, col_dpi). Returns (rows, cols, C) float32.
     """
     v = np.asarray(values, dtype=np.float32)
     if valid is not None and not valid.all():
@@ -128,13 +152,14 @@ def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int
             return np.zeros(tuple(shape) + v.shape[2:], np.float32)
         idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
         v = v[idx[0], idx[1]]
-    ratio = MM_PER_INCH / dpi / pitch_mm
-    if ratio > 1.5:
-        size = (int(round(ratio)),) * 2 + (1,) * (v.ndim - 2)
+    pitches = _pitch(dpi)
+    ratios = [MM_PER_INCH / d / pitch_mm for d in pitches]       # layer pixels per dot
+    if max(ratios) > 1.5:
+        size = tuple(int(round(r)) if r > 1.5 else 1 for r in ratios) + (1,) * (v.ndim - 2)
         v = ndimage.uniform_filter(v, size=size, mode="nearest")
     out = v
     for axis, n in ((0, shape[0]), (1, shape[1])):
-        u = np.clip(_centres(n, pitch_mm, dpi) - 0.5, 0, v.shape[axis] - 1)
+        u = np.clip(_centres(n, pitch_mm, pitches[axis]) - 0.5, 0, v.shape[axis] - 1)
         i0 = np.floor(u).astype(np.int64)
         i1 = np.minimum(i0 + 1, v.shape[axis] - 1)
         f = (u - i0).astype(np.float32).reshape((-1,) + (1,) * (out.ndim - 1 - axis))
@@ -192,9 +217,14 @@ def choke(mask: np.ndarray, dots: int) -> np.ndarray:
     return out
 
 
-def _text_bitmap(text: str, dpi: int) -> np.ndarray:
-    """(h, w) bool bitmap of ``text`` in PIL's default font, about 2.5 mm high."""
-    size = _dots(2.5, dpi)
+def _text_bitmap(text: str, dpi: Dpi) -> np.ndarray:
+    """(h, w) bool bitmap of ``text`` in PIL's default font, about 2.5 mm high.
+
+    Drawn at the row pitch, then widened by ``col_dpi / row_dpi`` (2 at 1200 x 600), so the
+    letters keep their shape on the sheet.
+    """
+    row_dpi, col_dpi = _pitch(dpi)
+    size = _dots(2.5, row_dpi)
     try:                                    # scalable default font (Pillow >= 10.1, FreeType)
         font, scale = ImageFont.load_default(size=size), 1
     except (TypeError, ImportError, OSError):
@@ -202,12 +232,16 @@ def _text_bitmap(text: str, dpi: int) -> np.ndarray:
     _, _, right, bottom = font.getbbox(text)
     im = Image.new("L", (max(1, int(right)), max(1, int(bottom))))
     ImageDraw.Draw(im).text((0, 0), text, fill=255, font=font)
-    return (np.asarray(im) >= 128).repeat(scale, 0).repeat(scale, 1)
+    wide = max(1, round(scale * col_dpi / row_dpi))
+    return (np.asarray(im) >= 128).repeat(scale, 0).repeat(wide, 1)
 
 
 def marks_plane(layout: SheetLayout, label: str | None = None,
                 registration: bool = True) -> np.ndarray:
     """The marks of one sheet: (page_rows, page_cols) bool in sheet coordinates.
+
+    Every length is in mm and becomes rows at the layout's row pitch and columns at its column
+    pitch, so the marks have the same size on paper at 600 x 600 and at 1200 x 600.
 
     Parameters
     ----------
@@ -219,18 +253,19 @@ def marks_plane(layout: SheetLayout, label: str | None = None,
     """
     L = layout
     page = np.zeros((L.page_rows, L.page_cols), bool)
-    gap, arm, w = _dots(GAP_MM, L.dpi), _dots(ARM_MM, L.dpi), _dots(LINE_MM, L.dpi)
+    gy, ay, wy = (_dots(mm, L.row_dpi) for mm in (GAP_MM, ARM_MM, LINE_MM))   # rows
+    gx, ax, wx = (_dots(mm, L.col_dpi) for mm in (GAP_MM, ARM_MM, LINE_MM))   # columns
     r0, c0, r1, c1 = L.row0, L.col0_view, L.row0 + L.tile_rows, L.col0_view + L.tile_cols
     if registration:
-        for cy in (r0 - gap - arm, r1 + gap + arm):
-            for cx in (c0 - gap - arm, c1 + gap + arm):
-                page[cy - arm:cy + arm + 1, cx - w // 2:cx - w // 2 + w] = True
-                page[cy - w // 2:cy - w // 2 + w, cx - arm:cx + arm + 1] = True
-        page[r0 - gap - w:r0 - gap, c0:c0 + 2 * arm] = True      # corner bracket, top-left only
-        page[r0:r0 + 2 * arm, c0 - gap - w:c0 - gap] = True
+        for cy in (r0 - gy - ay, r1 + gy + ay):
+            for cx in (c0 - gx - ax, c1 + gx + ax):
+                page[cy - ay:cy + ay + 1, cx - wx // 2:cx - wx // 2 + wx] = True
+                page[cy - wy // 2:cy - wy // 2 + wy, cx - ax:cx + ax + 1] = True
+        page[r0 - gy - wy:r0 - gy, c0:c0 + 2 * ax] = True      # corner bracket, top-left only
+        page[r0:r0 + 2 * ay, c0 - gx - wx:c0 - gx] = True
     if label:
-        text = _text_bitmap(label, L.dpi)[:2 * arm, :L.tile_cols]     # within the mark room
-        page[r1 + gap:r1 + gap + text.shape[0], c0:c0 + text.shape[1]] |= text
+        text = _text_bitmap(label, (L.row_dpi, L.col_dpi))[:2 * ay, :L.tile_cols]  # mark room
+        page[r1 + gy:r1 + gy + text.shape[0], c0:c0 + text.shape[1]] |= text
     return page[:, ::-1].copy() if L.mirror else page
 
 

@@ -73,3 +73,23 @@ def test_unknown_ink_has_no_model():
 
 def test_linear_to_srgb_round_trip_sanity():
     assert float(linear_to_srgb(np.array([WHITE_REFLECTANCE]))[0]) > 0.97
+
+
+def test_a_1200_x_600_job_is_pictured_with_square_pixels():
+    """Rows of a 1200 dpi job are at 600 lines per inch: a 1/6 in black square (100 rows x 200
+    dots) is a 100 x 100 px square at 600 dpi and 25 x 25 at 150, not squashed 2x."""
+    plane = np.zeros((300, 600), bool)
+    plane[100:200, 200:400] = True
+    d = decode_job(encode_job(AlpsJob(1200, "ohp", "a4", 600, 300, [Pass("black", plane)])))
+    for dpi, side in ((600, 100), (150, 25)):
+        for picture in (render_reflected(d, dpi), render_film(d, dpi)):
+            assert picture.shape == (300 * dpi // 600, 600 * dpi // 1200, 3)
+            dark = picture.mean(axis=2) < 0.5
+            assert dark.sum() == side * side
+            rr, cc = np.flatnonzero(dark.any(1)), np.flatnonzero(dark.any(0))
+            assert rr.size == cc.size == side
+    assert render_reflected(d).shape == (300, 600, 3)            # None: one pixel per dot
+    with pytest.raises(ValueError, match="must divide"):
+        render_reflected(d, 1200)                                 # finer than the rows
+    with pytest.raises(ValueError, match="must divide"):
+        render_film(d, 700)

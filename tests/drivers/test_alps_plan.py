@@ -176,3 +176,31 @@ def test_per_colour_separation_plans_the_same_sheet_as_the_per_pixel_path(
         assert np.array_equal(fast.planes[ink], old.planes[ink]), ink
     assert fast.coverage == old.coverage and fast.coverage["cyan"] > 0
     assert fast.encode() == old.encode()
+
+
+def test_1200_dpi_plans_the_tile_at_1200_across_and_600_down(layer, make_printer, fake_tile):
+    """RGL code 04 is 1200 x 600: the 4 in tile is 4800 dots across and 2400 rows down, each
+    dot takes the layer pixel under its centre (computed here from the mm, independently), and
+    the simulator's picture at 600 dpi shows the disc round, not squashed."""
+    from drivers.alps.film import render_reflected
+
+    printer = make_printer(dpi=1200, white_passes=0)
+    plan = plan_layer(layer, PITCH, printer, fake_tile, 0)
+    assert plan.tile_box_dots == (1986, 2400, 2400, 4800)
+    assert (plan.job.dpi, plan.job.page_length_dots, plan.job.page_width_dots) == (1200, 6372, 9600)
+    rows = np.floor((np.arange(2400) + 0.5) * 25.4 / 600 / PITCH).astype(int)
+    cols = np.floor((np.arange(4800) + 0.5) * 25.4 / 1200 / PITCH).astype(int)
+    alpha = layer[..., 3][rows][:, cols] >= 128
+    inked = np.zeros_like(alpha)
+    for ink in ("cyan", "magenta", "yellow"):
+        inked |= tile_crop(plan.planes[ink], plan.tile_box_dots)
+    assert not (inked & ~alpha).any() and inked.sum() > 0.5 * alpha.sum()
+    d = decode_job(plan.encode())
+    assert (d.row_dpi, d.col_dpi) == (600, 1200)
+    picture = render_reflected(d, 600, box=plan.tile_box_dots)    # on a white card
+    assert picture.shape == (2400, 2400, 3)                       # square pixels
+    inked = picture.mean(axis=2) < 0.9
+    rr, cc = np.flatnonzero(inked.any(1)), np.flatnonzero(inked.any(0))
+    assert (rr[-1] - rr[0]) == pytest.approx(cc[-1] - cc[0], abs=45)   # the disc is round
+    six = plan_layer(layer, 152.4 / 64, printer, FakeTile("six", 152.4, 152.4), 0)
+    assert six.tile_box_dots[2:] == (3600, 7200)                  # a 6 in tile fits A4

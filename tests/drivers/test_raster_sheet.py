@@ -74,3 +74,37 @@ def test_marks_outside_the_tile_and_mirrored_as_a_whole():
     tile[:10, :20] = True
     m = layout_sheet(101.6, 101.6, 600, "a4", mirror=True)
     assert place(tile, m)[r0:r0 + 10, c0 + cols - 20:c0 + cols].all()
+
+
+# ------------------------------------------------------------------ 1200 x 600 dpi (code 04)
+def test_1200_dpi_doubles_only_the_width():
+    """Spec 1.4: at 1200 the paper table doubles the width only; a 4 in tile is 4800 x 2400
+    dots (not 4800 x 4800, 8 in tall) and lands where the 600 dpi one does, in mm."""
+    fine, base = layout_sheet(101.6, 101.6, 1200, "a4"), layout_sheet(101.6, 101.6, 600, "a4")
+    assert (fine.row_dpi, fine.col_dpi) == (600, 1200)
+    assert (fine.page_rows, fine.page_cols) == (6372, 9600)
+    assert (fine.tile_rows, fine.tile_cols) == (2400, 4800)
+    assert fine.tile_box == (1986, 2400, 2400, 4800)
+    assert fine.paper_offset_mm == pytest.approx(base.paper_offset_mm)
+    six = layout_sheet(152.4, 152.4, 1200, "a4")                 # was refused as not fitting A4
+    assert (six.tile_rows, six.tile_cols) == (3600, 7200)
+
+
+def test_1200_dpi_marks_and_resampling_keep_their_size_in_mm():
+    def extent_mm(plane, dpi_rows, dpi_cols):
+        rows, cols = np.flatnonzero(plane.any(1)), np.flatnonzero(plane.any(0))
+        return ((rows[-1] + 1 - rows[0]) * 25.4 / dpi_rows, (cols[-1] + 1 - cols[0]) * 25.4 / dpi_cols)
+
+    fine, base = layout_sheet(101.6, 101.6, 1200, "a4"), layout_sheet(101.6, 101.6, 600, "a4")
+    for label in (None, "layer 3  borosilicate-4in"):
+        a = extent_mm(marks_plane(fine, label), 600, 1200)
+        b = extent_mm(marks_plane(base, label), 600, 600)
+        assert a == pytest.approx(b, abs=2 * 25.4 / 1200)        # within a dot or two
+    img = np.arange(6, dtype=float).reshape(2, 3)                # 1 mm pixels
+    out = resample_nearest(img, 1.0, (2 * 2, 3 * 4), (25.4 * 2, 25.4 * 4))   # 0.5 mm x 0.25 mm dots
+    expected = img.repeat(2, 0).repeat(4, 1)                     # the same mm, independently
+    assert np.array_equal(out, expected)
+    lin = resample_bilinear(np.dstack([img]), 1.0, (4, 12), (25.4 * 2, 25.4 * 4))[..., 0]
+    v = np.clip((np.arange(4) + 0.5) * 0.5 - 0.5, 0, 1)[:, None]   # dot centres in pixels, down
+    u = np.clip((np.arange(12) + 0.5) * 0.25 - 0.5, 0, 2)[None, :]  # and across
+    assert lin == pytest.approx(3 * v + u, abs=1e-6)             # img is the plane 3 y + x
