@@ -1,24 +1,34 @@
-"""What the simulated printers share: append-only JSON-lines ledgers, atomic PNGs, fault names.
+"""What the simulated printers share: ledgers, atomic PNGs, fault names, ``sim://`` query options.
 
 A simulator's ledger line is the "it printed" fact: each line is flushed and fsynced before the
 simulator acknowledges the job, so it survives the host process being killed at any point after
 it. A torn last line (a crash mid-append) is skipped when the ledger is read.
 
+A ``sim://`` URI's query values are strings; :func:`query_options` converts them with one
+converter per key (:func:`whole_number`, :func:`seconds`, :func:`switch`, :func:`one_of`), so a
+bad value is refused with a message naming the parameter and what it takes (``after='x': a
+whole number >= 0``), and an unknown key lists the keys there are.
+
 Public objects: :func:`append_jsonl`, :func:`read_jsonl`, :func:`write_png_atomic`,
-:func:`parse_faults`.
+:func:`parse_faults`, :func:`query_options`, :func:`whole_number`, :func:`seconds`,
+:func:`switch`, :func:`one_of`.
 """
 
 from __future__ import annotations
 
 import json
+import math
 import os
+from collections.abc import Callable, Iterable, Mapping
 from pathlib import Path
-from collections.abc import Iterable
 from typing import Any
 
 import numpy as np
 
-__all__ = ["append_jsonl", "read_jsonl", "write_png_atomic", "parse_faults"]
+__all__ = ["append_jsonl", "read_jsonl", "write_png_atomic", "parse_faults", "query_options",
+           "whole_number", "seconds", "switch", "one_of"]
+
+Converter = Callable[[str], Any]
 
 
 def append_jsonl(path: str | os.PathLike, record: dict[str, Any]) -> None:
@@ -77,3 +87,70 @@ def parse_faults(faults: str | Iterable[str] | None, known: Iterable[str],
     if unknown:
         raise ValueError(f"unknown {what}(s) {sorted(unknown)}: use {', '.join(known)}")
     return names
+
+
+def query_options(query: Mapping[str, str], converters: Mapping[str, Converter],
+                  what: str = "simulator") -> dict[str, Any]:
+    """Convert ``sim://`` query values, one converter per known key.
+
+    Raises
+    ------
+    ValueError
+        ``"unknown simulator option(s) [...]: use ..."`` for a key without a converter, or
+        ``"KEY='VALUE': <what the key takes>"`` for a value its converter refuses.
+    """
+    unknown = sorted(set(query) - set(converters))
+    if unknown:
+        raise ValueError(f"unknown {what} option(s) {unknown}: use {', '.join(converters)}")
+    out: dict[str, Any] = {}
+    for key, value in query.items():
+        try:
+            out[key] = converters[key](value)
+        except ValueError as exc:
+            raise ValueError(f"{key}={value!r}: {exc}") from None
+    return out
+
+
+def whole_number(least: int = 0) -> Converter:
+    """A converter of whole numbers >= ``least`` (``"3"``; not ``"x"``, ``"1.5"``, ``"-1"``)."""
+    def convert(text: str) -> int:
+        try:
+            value = int(text.strip())
+        except ValueError:
+            value = None
+        if value is None or value < least:
+            raise ValueError(f"a whole number >= {least}")
+        return value
+    return convert
+
+
+def seconds(text: str) -> float:
+    """A finite, non-negative number of seconds (``"0.05"``; not ``"abc"``, ``"-1"``, ``"inf"``)."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value >= 0):
+        raise ValueError("a number of seconds >= 0")
+    return value
+
+
+def switch(text: str) -> bool:
+    """``1 true yes on`` or ``0 false no off`` (any case)."""
+    word = text.strip().lower()
+    if word in ("1", "true", "yes", "on"):
+        return True
+    if word in ("0", "false", "no", "off"):
+        return False
+    raise ValueError("1 or 0 (true/false, yes/no, on/off)")
+
+
+def one_of(names: Iterable[str], what: str = "value") -> Converter:
+    """A converter that accepts only the given names."""
+    names = list(names)
+
+    def convert(text: str) -> str:
+        if text not in names:
+            raise ValueError(f"unknown {what}: use one of {', '.join(names)}")
+        return text
+    return convert

@@ -8,9 +8,12 @@ is dropped. The raw model (``alps-md5000``) never answers data, only a ``05 01``
 
 Job bytes are collected; when they end with the RGL trailer (leave RGL + reset) the job is
 decoded with :func:`drivers.alps.decoder.decode_job`. A job that does not decode is kept in
-:attr:`SimulatedAlps.rejected` and status shows ``SIM_REJECTED``; a decoded job is rendered
-(:func:`drivers.alps.film.render_reflected`, :func:`~drivers.alps.film.render_film`), appended to
-:attr:`SimulatedAlps.printed` and written as PNGs to ``out``. Status then runs IDLE -> PRINTING
+:attr:`SimulatedAlps.rejected` and status shows ``SIM_REJECTED``; a decoded job is appended to
+:attr:`SimulatedAlps.printed` and, only when asked (``out`` given, or ``render=1``), pictured
+(:func:`drivers.alps.film.render_reflected`, :func:`~drivers.alps.film.render_film`) with
+square pixels at a preview resolution, :data:`PREVIEW_DPI` (150) unless ``render_dpi`` says
+otherwise (``render_dpi=full``: the finest square grid, 600 dpi for 600 and 1200 x 600 jobs:
+two 370 MB float images per A4 sheet), and written as PNGs to ``out``. Status then runs IDLE -> PRINTING
 (``polls_per_pass`` polls per pass, the head record following the pass) -> DONE (once) -> IDLE.
 ``SIM_*`` states are simulator-only codes (:class:`~drivers.alps.opcodes.StatusState`).
 
@@ -55,13 +58,14 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.sim_support import append_jsonl, parse_faults, read_jsonl, write_png_atomic
+from drivers.sim_support import (append_jsonl, one_of, parse_faults, query_options, read_jsonl,
+                                 seconds, switch, whole_number, write_png_atomic)
 
 from .opcodes import CASSETTE_BARCODE, LINK, MAX_CHUNK, StatusState, command_bytes
 from .status import encode_status
 
 __all__ = ["SimulatedAlps", "PrintRecord", "RejectedJob", "FAULTS", "MODELS", "TRAILER",
-           "DEFAULT_CASSETTES", "LEDGER_NAME", "read_ledger"]
+           "DEFAULT_CASSETTES", "LEDGER_NAME", "PREVIEW_DPI", "read_ledger"]
 
 FAULTS = ("nak", "nak_always", "no_answer_after_misfeed", "ribbon_out", "cable_pulled",
           "slow_ack")
@@ -73,6 +77,9 @@ DEFAULT_CASSETTES = ("white", "cyan", "magenta", "yellow", "black")
 _ONE_SHOT = {"nak", "no_answer_after_misfeed", "cable_pulled"}
 #: The append-only record of started prints in the ``out`` folder.
 LEDGER_NAME = "printed.jsonl"
+#: Resolution of the simulator's pictures unless ``render_dpi`` says otherwise: square pixels,
+#: a divisor of every job's pitch (300, 600, 1200 x 600); an A4 sheet is 1200 x 1593 px.
+PREVIEW_DPI = 150
 
 
 def read_ledger(out: str | os.PathLike) -> list[dict]:
@@ -82,9 +89,10 @@ def read_ledger(out: str | os.PathLike) -> list[dict]:
 
 @dataclass
 class PrintRecord:
-    """One complete job: its bytes, the decoded job, the renders and the PNGs written.
+    """One complete job: its bytes, the decoded job, the pictures and the PNGs written.
 
-    Appended to ``printed`` (rendered) or ``failed`` when the simulated printing starts.
+    Appended to ``printed`` (pictured when asked) or ``failed`` when the simulated printing
+    starts. ``reflected`` and ``film`` are (H, W, 3) uint8 sRGB, as written to the PNGs.
     """
 
     index: int
@@ -102,6 +110,48 @@ class PrintRecord:
 class RejectedJob:
     data: bytes
     message: str
+
+
+def _folder(text: str) -> str:
+    if not text.strip():
+        raise ValueError("a folder for the pictures and the ledger")
+    return text
+
+
+def _cassettes(text: str) -> list[str | None]:
+    """Comma-separated cassette names, slot by slot (``-``, ``none`` or nothing: an empty slot)."""
+    slots = [c.strip() for c in text.split(",")]
+    unknown = [c for c in slots if c not in ("", "-", "none") and c not in CASSETTE_BARCODE]
+    if unknown:
+        raise ValueError(f"unknown cassette(s) {unknown}: use {', '.join(CASSETTE_BARCODE)}")
+    return [c if c not in ("", "-", "none") else None for c in slots]
+
+
+def _render_dpi(text: str) -> int | None:
+    """``full`` (None) or square pixels at a whole number of dpi dividing 600."""
+    if text.strip().lower() == "full":
+        return None
+    try:
+        dpi = int(text)
+    except ValueError:
+        dpi = 0
+    if not (0 < dpi <= 600 and 600 % dpi == 0):
+        raise ValueError("a resolution dividing 600 (e.g. 75, 150, 300, 600), or full")
+    return dpi
+
+
+def _picture_dpi(decoded, render_dpi: int | None) -> int:
+    """``render_dpi``, or the job's finest square grid when None or when the page would be
+    smaller than one picture pixel at ``render_dpi`` (a test sheet of a few dots)."""
+    from .film import square_dpi
+
+    finest = square_dpi(decoded)
+    if render_dpi is None or render_dpi > finest or finest % render_dpi:
+        return finest if render_dpi is None else render_dpi      # the renderer says why not
+    if (decoded.page_length_dots * render_dpi // decoded.row_dpi == 0
+            or decoded.page_width_dots * render_dpi // decoded.col_dpi == 0):
+        return finest
+    return render_dpi
 
 
 class SimulatedAlps:
@@ -122,21 +172,24 @@ class SimulatedAlps:
     ink : str
         The exhausted ribbon of ``ribbon_out`` (default: the first cassette).
     out : path or None
-        Folder for ``job-NNN-reflected.png`` / ``job-NNN-film.png``.
+        Folder for ``job-NNN-reflected.png`` / ``job-NNN-film.png`` (and the ledger).
     polls_per_pass : int
         Status polls reported PRINTING per pass.
-    decode, render : bool
-        Decode completed jobs (needs :mod:`drivers.alps.decoder`); render decoded jobs.
+    decode : bool
+        Decode completed jobs (needs :mod:`drivers.alps.decoder`).
+    render : bool or None
+        Picture decoded jobs; None (the default): only when ``out`` is given.
     render_dpi : int or None
-        Resolution of the renders (must divide the job's dpi; None: the job's own, which for a
-        600-dpi A4 sheet is ~370 MB per float image).
+        Resolution of the pictures, square pixels (must divide the job's rows and dots per
+        inch); None: the finest square grid of each job (600 dpi on an A4 sheet: two ~370 MB
+        float images while rendering).
     """
 
     def __init__(self, model: str = "alps-md5500", *, cassettes: Iterable[str] = DEFAULT_CASSETTES,
                  fault: str | Iterable[str] | None = None, after: int = 0, delay_s: float = 0.0,
                  ink: str | None = None, out: str | os.PathLike | None = None,
-                 polls_per_pass: int = 1, decode: bool = True, render: bool = True,
-                 render_dpi: int | None = None):
+                 polls_per_pass: int = 1, decode: bool = True, render: bool | None = None,
+                 render_dpi: int | None = PREVIEW_DPI):
         if model not in MODELS:
             raise ValueError(f"unknown simulated model {model!r}: use one of {', '.join(MODELS)}")
         self.model, self.link = model, MODELS[model]
@@ -147,10 +200,13 @@ class SimulatedAlps:
                                  f"{', '.join(CASSETTE_BARCODE)}")
         self.faults: set[str] = parse_faults(fault, FAULTS)
         self.after, self.delay_s = int(after), float(delay_s)
+        if ink is not None and ink not in CASSETTE_BARCODE:
+            raise ValueError(f"unknown ink {ink!r}: use one of {', '.join(CASSETTE_BARCODE)}")
         self.ribbon_out_ink = ink or (self.cassettes[0] if self.cassettes else None)
         self.out = Path(out) if out else None
         self.polls_per_pass = max(1, int(polls_per_pass))
-        self.decode, self.render = decode, render
+        self.decode = decode
+        self.render = self.out is not None if render is None else bool(render)
         self.render_dpi = render_dpi
         # results
         self.printed: list[PrintRecord] = []
@@ -166,23 +222,23 @@ class SimulatedAlps:
 
     @classmethod
     def from_query(cls, model: str, query: Mapping[str, str]) -> "SimulatedAlps":
-        """Build from ``sim://`` / ``alpssim://`` query keys (strings)."""
-        q = dict(query)
-        kw: dict = {}
-        for key, conv in (("fault", str), ("after", int), ("delay_s", float), ("ink", str),
-                          ("out", str), ("polls_per_pass", int), ("render_dpi", int)):
-            if key in q:
-                kw[key] = conv(q.pop(key))
-        if "cassettes" in q:
-            kw["cassettes"] = [c if c not in ("", "-", "none") else None
-                               for c in q.pop("cassettes").split(",")]
-        for key in ("decode", "render"):
-            if key in q:
-                kw[key] = q.pop(key).lower() not in ("0", "false", "no", "off")
-        if q:
-            raise ValueError(f"unknown simulator option(s) {sorted(q)}: use fault, after, "
-                             f"delay_s, ink, out, cassettes, polls_per_pass, decode, render, "
-                             f"render_dpi")
+        """Build from ``sim://`` / ``alpssim://`` query keys (strings).
+
+        Every value is checked: a bad one raises ValueError naming the parameter (``after='x':
+        a whole number >= 0``), an unknown key lists the keys there are.
+        """
+        kw = query_options(query, {
+            "fault": lambda text: sorted(parse_faults(text, FAULTS)),
+            "after": whole_number(0),
+            "delay_s": seconds,
+            "ink": one_of(CASSETTE_BARCODE, "ink"),
+            "out": _folder,
+            "cassettes": _cassettes,
+            "polls_per_pass": whole_number(1),
+            "decode": switch,
+            "render": switch,
+            "render_dpi": _render_dpi,
+        })
         return cls(model or "alps-md5500", **kw)
 
     # ------------------------------------------------------------------ operator actions
@@ -445,12 +501,14 @@ class SimulatedAlps:
 
     def _finish_record(self, record: PrintRecord) -> None:
         if record.decoded is not None and self.render:
+            from fab.colour import to_uint8
+
             from .film import render_film, render_reflected
 
-            args = () if self.render_dpi is None else (self.render_dpi,)
+            dpi = _picture_dpi(record.decoded, self.render_dpi)
             try:
-                record.reflected = np.asarray(render_reflected(record.decoded, *args))
-                record.film = np.asarray(render_film(record.decoded, *args))
+                record.reflected = to_uint8(render_reflected(record.decoded, dpi))
+                record.film = to_uint8(render_film(record.decoded, dpi))
             except ValueError as exc:           # e.g. an ink without an optical model
                 record.reflected = record.film = None
                 record.render_error = str(exc)

@@ -14,7 +14,9 @@
 ``sim://alps-*`` query keys: ``fault`` (comma-separated names from
 :data:`drivers.alps.simulator.FAULTS`), ``after`` (data chunks handled normally before the
 fault), ``delay_s`` (slow_ack), ``ink`` (ribbon_out), ``cassettes`` (comma-separated inks),
-``out`` (folder for PNGs), ``polls_per_pass``, ``decode`` / ``render`` (0/1), ``render_dpi``.
+``out`` (folder for PNGs and the ledger), ``polls_per_pass``, ``decode`` / ``render`` (0/1;
+pictures are made only with ``out`` or ``render=1``), ``render_dpi`` (a divisor of 600, 150 by
+default, or ``full``). Every value is checked: a bad one is refused naming the parameter.
 Example: ``sim://alps-md5500?fault=nak,slow_ack&after=2&delay_s=0.05&out=/tmp/prints``.
 
 ``sim://escp2`` query keys: ``white_code`` (the colour byte read as white, ``0x40`` or ``64``;

@@ -45,17 +45,21 @@ class SimTransport(Transport):
     @classmethod
     def from_query(cls, model: str, query: Mapping[str, str], *, name: str,
                    timeout_s: float = 10.0, simulator=None) -> "SimTransport":
+        """The simulator the URI's model and query describe; ValueError naming the URI."""
         if simulator is None:
             from drivers.escp2.simulator import is_escp2_model
 
-            if is_escp2_model(model):
-                from drivers.escp2.simulator import SimulatedEscp2
+            try:
+                if is_escp2_model(model):
+                    from drivers.escp2.simulator import SimulatedEscp2
 
-                simulator = SimulatedEscp2.from_query(model, query)
-            else:
-                from drivers.alps.simulator import SimulatedAlps
+                    simulator = SimulatedEscp2.from_query(model, query)
+                else:
+                    from drivers.alps.simulator import SimulatedAlps
 
-                simulator = SimulatedAlps.from_query(model, query)
+                    simulator = SimulatedAlps.from_query(model, query)
+            except ValueError as exc:
+                raise ValueError(f"{name}: {exc}") from None
         return cls(simulator, name=name, timeout_s=timeout_s)
 
     def _gone(self, what: str) -> Disconnected:

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from drivers.alps.encoder import encode_job
+from drivers.alps.job import AlpsJob, Pass
 from drivers.alps.link import AlpsLink, data_packet
 from drivers.alps.opcodes import (HEAD_RECORD, LINK, MAX_CHUNK, STATUS_HEADER, STATUS_LENGTH,
                                   StatusState, command_bytes)
@@ -161,7 +163,7 @@ def test_render_and_pngs_written_atomically(tmp_path):
 def test_render_dpi_and_a_failing_render(monkeypatch):
     pytest.importorskip("drivers.alps.decoder")
     film = pytest.importorskip("drivers.alps.film")
-    sim = SimulatedAlps(render_dpi=300)
+    sim = SimulatedAlps(render=True, render_dpi=300)
     link = AlpsLink(SimTransport(sim), timeout_s=5.0).open()
     link.send_job(tiny_job(("white", "black"), width=16, rows=4))
     link.wait_until_done(timeout_s=5.0, poll_s=0.0)
@@ -203,3 +205,51 @@ def test_the_ledger_records_each_print_before_the_last_ack(tmp_path):
     assert [ln["sha256"] for ln in lines] == [hashlib.sha256(job).hexdigest()] * 2
     assert [ln["outcome"] for ln in lines] == ["printed", "printed"]
     assert lines[0]["utc"].endswith("Z") and (out / LEDGER_NAME).read_text().count("\n") == 2
+
+
+# ============================================================================ pictures when asked
+def _print(t, job: bytes) -> None:
+    link = AlpsLink(t, timeout_s=5.0).open()
+    link.send_job(job)
+    link.wait_until_done(timeout_s=5.0, poll_s=0.0)
+
+
+def test_without_out_nothing_is_pictured(monkeypatch):
+    """sim:// without out= decodes and prints but renders nothing (the field review measured
+    3.2 GB and 12-29 s per layer when every sheet was rendered at full resolution)."""
+    film = pytest.importorskip("drivers.alps.film")
+
+    def boom(*args, **kw):
+        raise AssertionError("rendered without being asked")
+    monkeypatch.setattr(film, "render_reflected", boom)
+    monkeypatch.setattr(film, "render_film", boom)
+    t = open_transport("sim://alps-md5500")
+    _print(t, tiny_job())
+    (record,) = t.simulator.printed
+    assert record.decoded is not None and record.reflected is None and record.film is None
+
+
+def test_out_pictures_at_the_preview_dpi_and_render_dpi_full(tmp_path):
+    """With out= the sheet is pictured at 150 dpi (square pixels) unless render_dpi says
+    otherwise; render=1 pictures without writing files."""
+    from PIL import Image
+
+    from drivers.alps.simulator import PREVIEW_DPI
+
+    plane = np.zeros((24, 48), bool)
+    plane[4:16, 8:32] = True                      # 12 rows x 24 dots: a square at 1200 x 600
+    job = encode_job(AlpsJob(1200, "ohp", "a4", 48, 24, [Pass("black", plane)]))
+    t = open_transport(f"sim://alps-md5500?out={tmp_path}")
+    _print(t, job)
+    (record,) = t.simulator.printed
+    f = 600 // PREVIEW_DPI                        # rows per pixel; twice as many dots across
+    assert record.reflected.shape == (24 // f, 48 // (2 * f), 3)
+    assert record.reflected.dtype == np.uint8
+    dark = record.reflected.mean(axis=2) < 128
+    assert dark.sum() == (12 // f) ** 2           # the square stays square
+    png = np.asarray(Image.open(record.paths["reflected"]))
+    assert np.array_equal(png, record.reflected)
+    full = open_transport("sim://alps-md5500?render=1&render_dpi=full")
+    _print(full, job)
+    (record,) = full.simulator.printed
+    assert record.reflected.shape == (24, 24, 3) and not record.paths   # 600 dpi, no files

@@ -540,3 +540,34 @@ def test_sim_uri_rejects_unknown_options():
         open_transport("sim://alps-md5500?fault=explode")
     with pytest.raises(ValueError, match="unknown simulated model"):
         open_transport("sim://hp-laserjet")
+
+
+@pytest.mark.parametrize("query, named", [
+    ("after=x", "after='x': a whole number >= 0"),
+    ("after=-1", "after='-1'"),
+    ("delay_s=abc", "delay_s='abc': a number of seconds >= 0"),
+    ("delay_s=inf", "delay_s='inf'"),
+    ("ink=purple", "ink='purple': unknown ink"),
+    ("polls_per_pass=0", "polls_per_pass='0'"),
+    ("render=maybe", "render='maybe': 1 or 0"),
+    ("decode=2", "decode='2'"),
+    ("render_dpi=7", "render_dpi='7': a resolution dividing 600"),
+    ("render_dpi=abc", "render_dpi='abc'"),
+    ("cassettes=white,gold", "cassettes='white,gold': unknown cassette"),
+    ("fault=explode", "fault='explode': unknown fault"),
+    ("out=", "out=''"),
+])
+def test_sim_uri_values_are_checked_and_the_parameter_named(query, named):
+    uri = f"sim://alps-md5500?{query}"
+    with pytest.raises(ValueError) as err:
+        open_transport(uri)
+    assert str(err.value).startswith(f"{uri}: ") and named in str(err.value)
+    assert "invalid literal" not in str(err.value) and "\n" not in str(err.value)
+
+
+def test_sim_uri_good_values():
+    sim = open_transport("sim://alps-md5500?after=2&delay_s=0.5&ink=magenta&polls_per_pass=3"
+                         "&render=yes&decode=1&render_dpi=full&cassettes=white,-,black").simulator
+    assert (sim.after, sim.delay_s, sim.ribbon_out_ink, sim.polls_per_pass) == (2, 0.5, "magenta", 3)
+    assert sim.render is True and sim.render_dpi is None
+    assert sim.cassettes == ["white", None, "black"]
