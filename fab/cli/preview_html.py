@@ -17,9 +17,14 @@ LIT_PX = 512
 
 
 def _surface_layers(stack, size: int):
-    from fab.appearance.stack_look import look_layers
-    from fab.colour import linear_to_srgb, to_uint8
+    """(coverage grid, RGBA images) on the page's grid: the stack's own images when they fit."""
+    from fab.appearance.stack_look import LookLayers, look_layers, preview_grid
+    from fab.colour import from_uint8, linear_to_srgb, to_uint8
 
+    if preview_grid(stack.height_px, stack.width_px, size) == (stack.height_px, stack.width_px):
+        alpha = np.stack([from_uint8(im[..., 3]) for im in stack.images])
+        return LookLayers(np.zeros(alpha.shape + (0,), np.float32), alpha, stack.pixel_pitch_mm, 1.0), \
+            [np.asarray(im, np.uint8) for im in stack.images]
     layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
     rgba = np.zeros(layers.alpha.shape + (4,), np.uint8)
     rgba[..., :3] = to_uint8(linear_to_srgb(layers.colour))

@@ -217,8 +217,8 @@
       vec2 uv = clip * 0.5 + 0.5;
       float s = texture(stackCover, uv).r, m = texture(meshCover, uv).r;
       bool eroded = m > 0.5, dilated = m > 0.5;
-      for (int dy = -16; dy <= 16; dy++) for (int dx = -16; dx <= 16; dx++) {
-        if (abs(dx) > band || abs(dy) > band || dx * dx + dy * dy > band * band) continue;
+      for (int dy = -band; dy <= band; dy++) for (int dx = -band; dx <= band; dx++) {
+        if (dx * dx + dy * dy > band * band) continue;
         float mm = texture(meshCover, uv + vec2(dx, dy) / size).r;
         eroded = eroded && mm > 0.5; dilated = dilated || mm > 0.5;
       }
@@ -575,7 +575,9 @@
     try {
       load();
       render();
+      gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));   // wait for the pixels
       state.ready = true;
+      root.dataset.ms = performance.now().toFixed(0);   // from navigation start to the first view
       root.dataset.state = state.errors.length ? "error" : "ready";
     } catch (e) { fail(e.message || e); root.dataset.state = "error"; }
   });
