@@ -4,7 +4,8 @@
 ``usb://VID:PID[/serial]``                  pyusb (hex ids: ``usb://044e:2002``)
 ``serial:`` + any pyserial URL              ``serial:/dev/ttyUSB0``, ``serial:socket://h:p``,
                                             ``serial:loop://``, ``serial:alpssim://`` (simulator)
-``file://PATH``                             the job written atomically to PATH on close
+``file://PATH``                             the job written atomically to PATH on close (PATH's
+                                            folder must exist; PATH must not be a folder)
 ``sim://alps-MODEL[?fault=..&after=N..]``   the simulated ALPS printer
                                             (:mod:`drivers.alps.simulator`)
 ``sim://escp2[-NAME][?white_code=..]``      the simulated ESC/P2 flatbed
@@ -35,11 +36,13 @@ import importlib
 from urllib.parse import parse_qs, urlsplit
 
 from .base import Transport
-from .errors import (DeviceBusy, DeviceNotFound, Disconnected, MissingDependency, PermissionDenied,
-                     PrinterFault, ProtocolError, ShortWrite, TransportError, TransportTimeout)
+from .errors import (DeviceBusy, DeviceNotFound, Disconnected, InvalidDevice, MissingDependency,
+                     PermissionDenied, PrinterFault, ProtocolError, ShortWrite, TransportError,
+                     TransportTimeout)
 
 __all__ = [
-    "open_transport", "parse_usb_uri", "SCHEMES", "Transport", "TransportError", "DeviceNotFound",
+    "open_transport", "check_device", "parse_usb_uri", "SCHEMES", "Transport", "TransportError",
+    "InvalidDevice", "DeviceNotFound",
     "PermissionDenied", "DeviceBusy", "TransportTimeout", "Disconnected", "ShortWrite",
     "ProtocolError", "PrinterFault", "MissingDependency",
 ]
@@ -89,6 +92,63 @@ def _serial_url(uri: str) -> str:
     return rest
 
 
+def _scheme(text: str) -> str:
+    """The URI's scheme (``serial`` for ``serial:``/``serial+``); ValueError if unknown."""
+    lower = text.lower()
+    if lower.startswith("serial:") or lower.startswith("serial+"):
+        scheme = "serial"
+    elif "://" in text:
+        scheme = lower.split("://", 1)[0]
+    else:
+        scheme = ""
+    if scheme not in SCHEMES:
+        raise ValueError(f"unknown transport {text!r}: supported schemes are {_usage()}")
+    return scheme
+
+
+def _file_path(text: str) -> str:
+    path = text[len("file://"):]
+    if not path:
+        raise ValueError(f"bad file address {text!r}: expected file://PATH")
+    return path
+
+
+def _sim_parts(text: str) -> tuple[str, dict[str, str]]:
+    parts = urlsplit(text)
+    query = {k: v[-1] for k, v in parse_qs(parts.query, keep_blank_values=True).items()}
+    return parts.netloc or parts.path.lstrip("/") or "alps-md5500", query
+
+
+def check_device(uri: str) -> None:
+    """Check a device URI as far as that is possible without opening the device.
+
+    For a command to call before it plans or writes anything: the scheme is known, a USB address
+    parses, a ``serial:`` URL is not empty, a ``file://`` path names a file in an existing folder
+    (:func:`drivers.transports.file.check_file_target`), a ``sim://`` URI's model and query
+    values are valid. Nothing is opened or written.
+
+    Raises
+    ------
+    ValueError
+        The URI is bad input (:class:`InvalidDevice` for a file:// path); the message names it.
+    """
+    text = str(uri)
+    scheme = _scheme(text)
+    if scheme == "usb":
+        parse_usb_uri(text)
+    elif scheme == "serial":
+        _serial_url(text)
+    elif scheme == "file":
+        from .file import check_file_target
+
+        check_file_target(_file_path(text), text)
+    else:
+        from .sim import SimTransport
+
+        model, query = _sim_parts(text)
+        SimTransport.from_query(model, query, name=text)
+
+
 def open_transport(uri: str, *, timeout_s: float = 10.0, **options) -> Transport:
     """Open the transport a URI names.
 
@@ -105,20 +165,13 @@ def open_transport(uri: str, *, timeout_s: float = 10.0, **options) -> Transport
     Raises
     ------
     ValueError
-        Unknown scheme or malformed URI (the message lists the schemes).
+        Unknown scheme or malformed URI (the message lists the schemes); for ``file://``, a path
+        that names a folder or lies in a folder that does not exist (:class:`InvalidDevice`).
     TransportError
         The backend could not open the device (see its subclasses).
     """
     text = str(uri)
-    lower = text.lower()
-    if lower.startswith("serial:") or lower.startswith("serial+"):
-        scheme = "serial"
-    elif "://" in text:
-        scheme = lower.split("://", 1)[0]
-    else:
-        scheme = ""
-    if scheme not in SCHEMES:
-        raise ValueError(f"unknown transport {text!r}: supported schemes are {_usage()}")
+    scheme = _scheme(text)
     module = importlib.import_module(SCHEMES[scheme][0])
     if scheme == "usb":
         vid, pid, serial = parse_usb_uri(text)
@@ -126,11 +179,6 @@ def open_transport(uri: str, *, timeout_s: float = 10.0, **options) -> Transport
     if scheme == "serial":
         return module.SerialTransport(_serial_url(text), timeout_s=timeout_s, **options)
     if scheme == "file":
-        path = text[len("file://"):]
-        if not path:
-            raise ValueError(f"bad file address {text!r}: expected file://PATH")
-        return module.FileTransport(path, **options)
-    parts = urlsplit(text)
-    query = {k: v[-1] for k, v in parse_qs(parts.query, keep_blank_values=True).items()}
-    model = parts.netloc or parts.path.lstrip("/") or "alps-md5500"
+        return module.FileTransport(_file_path(text), **options)
+    model, query = _sim_parts(text)
     return module.SimTransport.from_query(model, query, name=text, **options)

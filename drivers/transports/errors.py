@@ -5,7 +5,11 @@ where one fits, from the matching built-in (``TransportTimeout`` is a ``TimeoutE
 ``PermissionDenied`` a ``PermissionError``...), so generic code can catch either.
 ``str(error)`` is ``"<device>: <message>"`` followed by the advice on its own line.
 
-Public objects: :class:`TransportError`, :class:`DeviceNotFound`, :class:`PermissionDenied`,
+``InvalidDevice`` is also a ``ValueError``: the device address itself is bad input (a file:// path
+naming a folder, or inside a folder that does not exist), so commands exit 2, not 1.
+
+Public objects: :class:`TransportError`, :class:`InvalidDevice`, :class:`DeviceNotFound`,
+:class:`PermissionDenied`,
 :class:`DeviceBusy`, :class:`TransportTimeout`, :class:`Disconnected`, :class:`ShortWrite`,
 :class:`ProtocolError`, :class:`PrinterFault`, :class:`MissingDependency`, :func:`udev_rule`,
 :func:`hexdump`, :data:`UDEV_RULES_FILE`.
@@ -17,7 +21,7 @@ import errno as _errno
 from collections.abc import Iterable
 
 __all__ = [
-    "TransportError", "DeviceNotFound", "PermissionDenied", "DeviceBusy", "TransportTimeout",
+    "TransportError", "InvalidDevice", "DeviceNotFound", "PermissionDenied", "DeviceBusy", "TransportTimeout",
     "Disconnected", "ShortWrite", "ProtocolError", "PrinterFault", "MissingDependency",
     "udev_rule", "hexdump", "UDEV_RULES_FILE", "UDEV_RELOAD", "error_for_errno",
 ]
@@ -74,6 +78,10 @@ class TransportError(Exception):
 
     def __str__(self) -> str:
         return self._text()
+
+
+class InvalidDevice(TransportError, ValueError):
+    """The device address cannot name a printer or a job file: bad input, not a printer fault."""
 
 
 class DeviceNotFound(TransportError, FileNotFoundError):

@@ -2,7 +2,9 @@
 
 Bytes go to a hidden temporary file beside PATH; :meth:`FileTransport.close` flushes, fsyncs and
 renames it to PATH (and fsyncs the folder), so PATH either does not exist or holds the complete
-job. Leaving the ``with`` block by an exception, or :meth:`FileTransport.abort`, discards the
+job. PATH's folder must exist (nothing is created: a mistyped folder is an error, not a new
+tree), and PATH must not be a folder; either is :class:`~drivers.transports.errors.InvalidDevice`
+(bad input), checked by :func:`check_file_target` before anything is written. Leaving the ``with`` block by an exception, or :meth:`FileTransport.abort`, discards the
 temporary file. A file never answers: :attr:`readable` is False, ``drain`` returns nothing and
 ``read`` raises at once.
 """
@@ -14,9 +16,9 @@ import tempfile
 from pathlib import Path
 
 from .base import Transport
-from .errors import TransportError, TransportTimeout, error_for_errno
+from .errors import InvalidDevice, TransportError, TransportTimeout, error_for_errno
 
-__all__ = ["FileTransport", "file_mode"]
+__all__ = ["FileTransport", "file_mode", "check_file_target"]
 
 
 def file_mode() -> int:
@@ -24,6 +26,25 @@ def file_mode() -> int:
     mask = os.umask(0o022)
     os.umask(mask)
     return 0o666 & ~mask
+
+
+def check_file_target(path: str | os.PathLike, name: str | None = None) -> Path:
+    """``path`` as a place a job file can be written to, or :class:`InvalidDevice` saying why.
+
+    The folder must exist and be a folder; the path itself must not be a folder. ``name`` is the
+    device's name for the message (default ``file://PATH``).
+    """
+    path = Path(path)
+    name = name or f"file://{path}"
+    folder = path.parent
+    if path.is_dir():
+        raise InvalidDevice(name, f"{path} is a folder, not a file to write the job to",
+                            advice=f"name a file in it, e.g. {path / 'job.rgl'}")
+    if not folder.is_dir():
+        what = "is not a folder" if folder.exists() else "does not exist"
+        raise InvalidDevice(name, f"the folder {folder} {what}",
+                            advice="create the folder first, or name a file in an existing one")
+    return path
 
 
 class FileTransport(Transport):
@@ -34,13 +55,12 @@ class FileTransport(Transport):
     def __init__(self, path: str | os.PathLike, **_ignored):
         self.path = Path(path)
         super().__init__(f"file://{self.path}")
-        folder = self.path.parent
+        folder = check_file_target(self.path, self.name).parent
         try:
-            folder.mkdir(parents=True, exist_ok=True)
             fd, tmp = tempfile.mkstemp(prefix=f".{self.path.name}.", suffix=".part", dir=folder)
         except OSError as exc:
-            raise error_for_errno(self.name, exc.errno, f"cannot create a file in {folder}: "
-                                  f"{exc.strerror}") from exc
+            raise InvalidDevice(self.name, f"cannot create a file in {folder}: "
+                                f"{exc.strerror}") from None
         self.temp_path = Path(tmp)
         self._fh = os.fdopen(fd, "wb")
 

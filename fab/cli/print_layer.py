@@ -6,7 +6,9 @@ the device URI and wait until the printer reports it done. ``--save-job`` keeps 
 ``sim://alps-md5500?out=DIR`` prints on the simulated printer and writes what it printed.
 
 Exit codes: 0 printed (or written); 1 the printer or its connection failed (the message says what
-to do); 2 bad input (stack, image, profile, arguments); 130 interrupted.
+to do); 2 bad input (stack, image, profile, arguments, a device address or ``--save-job`` path
+that cannot be used), reported in one line before anything is planned or written; 130
+interrupted.
 """
 
 from __future__ import annotations
@@ -39,6 +41,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return p
 
 
+def _one_line(exc: BaseException) -> str:
+    """The error's text on one line (a device error's advice follows after a semicolon)."""
+    return "; ".join(part.strip() for part in str(exc).splitlines() if part.strip())
+
+
 def _load_layer(args, load_tile):
     """(rgba, pitch_mm, tile, label) from a stack folder or a PNG."""
     from PIL import Image
@@ -48,6 +55,8 @@ def _load_layer(args, load_tile):
     from profiles import load_printer
 
     source = Path(args.source)
+    if not source.exists():
+        raise ValueError(f"{source}: not found (give a stack folder or an RGBA PNG)")
     if source.is_dir():
         stack = read_stack(source)
         printer_for_stack(load_printer(args.printer), stack)   # refuses volume stacks
@@ -67,12 +76,23 @@ def _load_layer(args, load_tile):
     return rgba, tile.width_mm / rgba.shape[1], tile, str(source)
 
 
+def _save_job(path: str, data: bytes) -> None:
+    """Write the job bytes atomically; ValueError (one line) when the path cannot take them."""
+    from fab.exchange.atomic import atomic_write_bytes
+
+    try:
+        atomic_write_bytes(path, data)
+    except OSError as exc:
+        raise ValueError(f"--save-job {path}: cannot write it ({exc.strerror or exc})") from None
+
+
 def run(args: argparse.Namespace) -> int:
     from drivers.alps.plan import plan_layer
     from drivers.alps.send import print_deadline_s, send_job
     from drivers.jobs.operator import progress_bar
+    from drivers.transports import check_device
     from drivers.transports.errors import TransportError
-    from fab.exchange.atomic import atomic_write_bytes
+    from drivers.transports.file import check_file_target
     from fab.exchange.stack_folder import StackFormatError
     from profiles import ProfileError, load_printer, load_tile
 
@@ -87,19 +107,23 @@ def run(args: argparse.Namespace) -> int:
                              f"drives the ALPS thermal printers; print flatbed tiles with "
                              f"'multilayer print STACK --printer {printer.id}' (add --dry-run "
                              f"to try it on the simulated RIP)")
+        device = args.device or printer.default_uri
+        check_device(device)                           # bad addresses before any work
+        if args.save_job:
+            check_file_target(args.save_job, f"--save-job {args.save_job}")
         rgba, pitch, tile, label = _load_layer(args, load_tile)
         plan = plan_layer(rgba, pitch, printer, tile, args.layer)
         data = plan.encode()
+        if args.save_job:
+            _save_job(args.save_job, data)
     except (ProfileError, StackFormatError, ValueError) as exc:
-        print(f"multilayer print-layer: error: {exc}", file=sys.stderr)
+        print(f"multilayer print-layer: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    device = args.device or printer.default_uri
     inks = [p.ink for p in plan.job.passes]
     coverage = ", ".join(f"{ink} {100 * c:.1f}%" for ink, c in plan.coverage.items())
     say(f"{label} on {tile.id}: {len(inks)} passes ({' -> '.join(inks)}), {len(data) / 1e6:.2f} MB, "
         f"coverage {coverage}; about {printer.estimate_seconds(tile.id):.0f} s on {printer.id}")
     if args.save_job:
-        atomic_write_bytes(args.save_job, data)
         say(f"job bytes written to {args.save_job}")
     started = time.monotonic()
 
@@ -120,12 +144,12 @@ def run(args: argparse.Namespace) -> int:
         outcome = send_job(device, data, printer, inks=inks, tile_id=tile.id, timeout_s=args.timeout,
                            print_timeout_s=print_deadline_s(printer, tile.id), progress=progress,
                            on_status=on_status)
+    except ValueError as exc:  # bad input found on opening (InvalidDevice is a ValueError too)
+        print(f"multilayer print-layer: error: {_one_line(exc)}", file=sys.stderr)
+        return 2
     except TransportError as exc:
         print(f"\nmultilayer print-layer: {exc}", file=sys.stderr)
         return 1
-    except ValueError as exc:  # a URI the transports do not know
-        print(f"multilayer print-layer: error: {exc}", file=sys.stderr)
-        return 2
     if not args.quiet:
         sys.stderr.write("\n")
     what = "printed" if outcome.printed else "written"

@@ -478,6 +478,7 @@ def test_serial_missing_device_path():
 # ============================================================================ file
 def test_file_transport_writes_exact_bytes_atomically(tmp_path):
     final = tmp_path / "jobs" / "sheet.rgl"
+    final.parent.mkdir()
     payload = [os.urandom(1000), os.urandom(70000), b"\x1b\x65"]
     t = open_transport(f"file://{final}")
     for part in payload:
@@ -571,3 +572,53 @@ def test_sim_uri_good_values():
     assert (sim.after, sim.delay_s, sim.ribbon_out_ink, sim.polls_per_pass) == (2, 0.5, "magenta", 3)
     assert sim.render is True and sim.render_dpi is None
     assert sim.cassettes == ["white", None, "black"]
+
+
+# ============================================================================ bad file:// addresses
+def test_file_into_a_missing_folder_is_bad_input_and_creates_nothing(tmp_path):
+    from drivers.transports import InvalidDevice, check_device
+
+    uri = f"file://{tmp_path}/no/such/folder/sheet.rgl"
+    for attempt in (lambda: open_transport(uri), lambda: check_device(uri)):
+        with pytest.raises(InvalidDevice) as err:
+            attempt()
+        assert isinstance(err.value, ValueError)                 # bad input, not a printer fault
+        assert f"{tmp_path}/no/such/folder does not exist" in str(err.value)
+    assert list(tmp_path.iterdir()) == []                         # no tree made
+
+
+def test_file_naming_a_folder_is_bad_input(tmp_path):
+    from drivers.transports import InvalidDevice, check_device
+
+    for attempt in (lambda: open_transport(f"file://{tmp_path}"),
+                    lambda: check_device(f"file://{tmp_path}")):
+        with pytest.raises(InvalidDevice, match="is a folder"):
+            attempt()
+    (tmp_path / "plain").write_text("x")
+    with pytest.raises(InvalidDevice, match="is not a folder"):
+        check_device(f"file://{tmp_path}/plain/sheet.rgl")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["plain"]
+
+
+@pytest.mark.parametrize("uri, match", [
+    ("carrier-pigeon://x", "unknown transport"),
+    ("usb://zz:1", "bad USB address"),
+    ("serial:", "bad serial address"),
+    ("file://", "bad file address"),
+    ("sim://alps-md5500?after=x", "after='x'"),
+    ("sim://hp-laserjet", "unknown simulated model"),
+])
+def test_check_device_refuses_bad_addresses_without_opening_anything(uri, match):
+    from drivers.transports import check_device
+
+    with pytest.raises(ValueError, match=match):
+        check_device(uri)
+
+
+def test_check_device_accepts_good_addresses(tmp_path):
+    from drivers.transports import check_device
+
+    for uri in ("usb://044e:2002", "serial:/dev/ttyUSB9", f"file://{tmp_path}/a.rgl",
+                "sim://alps-md5500?out=/nonexistent/later&render_dpi=75"):
+        check_device(uri)                                          # nothing opened or written
+    assert list(tmp_path.iterdir()) == []
