@@ -1,6 +1,7 @@
 """Read a physical X-Rite ColorChecker Classic (4 x 6 patches) from a photo or scan.
 
-The user gives the four outer corners of the *patch grid* in pixels: the outer corner of the
+The four outer corners come from :func:`calibration.colorchecker_find.find_colorchecker` or from
+the user, who gives the four outer corners of the *patch grid* in pixels: the outer corner of the
 dark-skin patch (top-left), of bluish green (top-right), of black (bottom-right) and of white
 (bottom-left), in that order, with the chart the right way up (dark skin top-left). A
 homography from the chart's geometry to the image places every patch; the centre of each patch
@@ -20,12 +21,14 @@ import numpy as np
 
 from calibration.detect import apply_homography, fit_homography
 
-__all__ = ["REFERENCE", "read_colorchecker", "reference_names", "reference_srgb", "robust_mean"]
+__all__ = ["REFERENCE", "read_colorchecker", "reference_names", "reference_srgb", "robust_mean",
+           "check_corners", "MIN_GRID_PX"]
 
 REFERENCE = "ColorChecker24 - After November 2014"
 ROWS, COLS = 4, 6
 PATCH = 0.88
 GRID_W, GRID_H = (COLS - 1) + PATCH, (ROWS - 1) + PATCH
+MIN_GRID_PX = 24.0   # the patch grid must span at least this on its shortest side (4 px a patch)
 
 
 def reference_names() -> list[str]:
@@ -73,6 +76,49 @@ def robust_mean(samples: np.ndarray, k: float = 2.5, iters: int = 3) -> np.ndarr
     return s[keep].mean(axis=0)
 
 
+def check_corners(corners_px, width: int, height: int) -> np.ndarray:
+    """Validate four corners of the patch grid in a ``width`` x ``height`` image.
+
+    Returns them as a (4, 2) float array; raises ValueError with a message saying what is wrong:
+    not four (x, y) pairs, a coordinate that is not a finite number, a corner outside the image,
+    two corners on top of each other, corners that do not make a convex quadrilateral (crossed,
+    or three in a line), given anticlockwise, or a grid too small to sample
+    (under :data:`MIN_GRID_PX` on a side).
+    """
+    try:
+        corners = np.asarray(corners_px, float)
+    except (TypeError, ValueError):
+        raise ValueError(f"corners must be 4 (x, y) points, got {corners_px!r}") from None
+    if corners.shape != (4, 2):
+        raise ValueError(f"corners must be 4 (x, y) points, got {np.shape(corners_px)}")
+    names = ("top-left", "top-right", "bottom-right", "bottom-left")
+    for name, p in zip(names, corners):
+        if not np.isfinite(p).all():
+            raise ValueError(f"the {name} corner ({p[0]:g}, {p[1]:g}) is not a finite number")
+    if (corners < -1).any() or (corners[:, 0] > width + 1).any() or (corners[:, 1] > height + 1).any():
+        raise ValueError(f"corners {corners.tolist()} lie outside the {width} x {height} image")
+    for i in range(4):
+        for j in range(i + 1, 4):
+            if np.hypot(*(corners[i] - corners[j])) < MIN_GRID_PX / 2:
+                raise ValueError(f"the {names[i]} and {names[j]} corners are (almost) the same "
+                                 f"point: {corners[i].tolist()} and {corners[j].tolist()}")
+    edges = np.roll(corners, -1, axis=0) - corners
+    turn = edges[:, 0] * np.roll(edges, -1, axis=0)[:, 1] - edges[:, 1] * np.roll(edges, -1, axis=0)[:, 0]
+    scale = np.hypot(*edges.T).max() ** 2
+    if not ((turn > 1e-3 * scale).all() or (turn < -1e-3 * scale).all()):
+        raise ValueError("the four corners do not make a convex quadrilateral (two edges cross, "
+                         "or three corners are in a line): give top-left, top-right, "
+                         "bottom-right, bottom-left")
+    if (turn < 0).all():
+        raise ValueError("corners must be given clockwise as seen in the image: top-left, "
+                         "top-right, bottom-right, bottom-left (dark skin at top-left)")
+    sides = np.hypot(*edges.T)
+    if sides.min() < MIN_GRID_PX:
+        raise ValueError(f"the patch grid is only {sides.min():.0f} px on its shortest side; at "
+                         f"least {MIN_GRID_PX:.0f} px are needed to sample 4 x 6 patches")
+    return corners
+
+
 def read_colorchecker(image: np.ndarray, corners_px: Sequence[Sequence[float]], *,
                       shrink: float = 0.25, samples: int = 24) -> tuple[np.ndarray, list[str]]:
     """Sample a ColorChecker Classic's 24 patches.
@@ -98,19 +144,10 @@ def read_colorchecker(image: np.ndarray, corners_px: Sequence[Sequence[float]], 
     if img.ndim != 3 or img.shape[2] < 3:
         raise ValueError(f"image must be (H, W, 3), got {img.shape}")
     img = img[..., :3].astype(np.float64) / (255.0 if img.dtype == np.uint8 else 1.0)
-    corners = np.asarray(corners_px, float)
-    if corners.shape != (4, 2) or not np.isfinite(corners).all():
-        raise ValueError(f"corners_px must be 4 (x, y) points, got {np.shape(corners_px)}")
     if not 0 <= shrink < 0.5:
         raise ValueError(f"shrink must be in [0, 0.5), got {shrink}")
-    # clockwise in image coordinates (y down) for TL, TR, BR, BL: positive shoelace area
-    area = 0.5 * np.sum(corners[:, 0] * np.roll(corners[:, 1], -1) - np.roll(corners[:, 0], -1) * corners[:, 1])
-    if area <= 0:
-        raise ValueError("corners must be given clockwise as seen in the image: top-left, "
-                         "top-right, bottom-right, bottom-left (dark skin at top-left)")
     h, w = img.shape[:2]
-    if (corners < -1).any() or (corners[:, 0] > w + 1).any() or (corners[:, 1] > h + 1).any():
-        raise ValueError(f"corners {corners.tolist()} lie outside the {w} x {h} image")
+    corners = check_corners(corners_px, w, h)
     H = fit_homography(np.array([[0, 0], [GRID_W, 0], [GRID_W, GRID_H], [0, GRID_H]]), corners)
     t = (np.arange(samples) + 0.5) / samples
     uu, vv = np.meshgrid(t, t)

@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .scans import ScanError
+from .errors import ScanError
 
 __all__ = ["ChartNotFound", "Located", "locate_chart", "fit_homography", "apply_homography",
            "local_scale_px_per_mm", "find_dark_blobs"]

@@ -81,25 +81,49 @@ def sample_patches(scan: np.ndarray, located: Located, layout: dict,
     return means, spread
 
 
-def overlay(scan, located: Located, layout: dict, shrink: float = 0.3) -> np.ndarray:
-    """Diagnostic image (H, W, 3) uint8: the scan with every sampled box outlined (green, with its
-    patch id), the chart outline (blue) and the found fiducials marked (red circle at the radius
-    the homography predicts, cross at the found centre, yellow cross at the reprojected one)."""
+FITTED_BOX = (255, 255, 255)   # inner line of a fitted patch's sample box (outer line black)
+HELD_OUT_BOX = (255, 0, 255)   # inner line and cross of a held-out patch's box (outer line black)
+
+
+def _stroke(draw, pts, colour, lw: int) -> None:
+    """A line that shows on any background: black, with a thinner ``colour`` line on top."""
+    draw.line(pts, fill=(0, 0, 0), width=3 * lw)
+    draw.line(pts, fill=colour, width=lw)
+
+
+def overlay(scan, located: Located, layout: dict, shrink: float = 0.3,
+            holdout=None) -> np.ndarray:
+    """Diagnostic image (H, W, 3) uint8 of where every patch was sampled.
+
+    Each sampled box is outlined with a black line under a white one (so it shows on every
+    patch colour, green included), with its patch id; the boxes of held-out patches (``holdout``,
+    (N,) bool, as chosen by the fit) are magenta on black with a cross through them and the id
+    followed by "H". Also the chart outline (blue) and the fiducials (red circle at the radius the
+    homography predicts, red cross at the found centre, yellow cross at the reprojected one), and
+    a key in the top-left corner.
+    """
     from PIL import Image, ImageDraw
 
     scan = np.asarray(scan, np.float32)
     img = Image.fromarray(np.clip(np.rint(scan[..., :3] * 255), 0, 255).astype(np.uint8), "RGB")
     draw = ImageDraw.Draw(img)
     Hm = located.homography
-    lw = max(1, int(round(min(scan.shape[:2]) / 600)))
+    lw = max(1, int(round(min(scan.shape[:2]) / 900)))
+    n = len(layout["patches"])
+    held = np.zeros(n, bool) if holdout is None else np.asarray(holdout, bool)
     w, h = layout["size_mm"]
     edge = apply_homography(Hm, np.array([[0, 0], [w, 0], [w, h], [0, h], [0, 0]]))
     draw.line([tuple(p) for p in edge], fill=(0, 90, 255), width=lw)
-    for p in layout["patches"]:
+    for i, p in enumerate(layout["patches"]):
         x0, y0, x1, y1 = _shrunk(p["rect_mm"], shrink)
         q = apply_homography(Hm, np.array([[x0, y0], [x1, y0], [x1, y1], [x0, y1], [x0, y0]]))
-        draw.line([tuple(t) for t in q], fill=(0, 255, 0), width=lw)
-        draw.text(tuple(q[0] + 1), str(p["id"]), fill=(0, 255, 0))
+        colour = HELD_OUT_BOX if held[i] else FITTED_BOX
+        _stroke(draw, [tuple(t) for t in q], colour, lw)
+        if held[i]:
+            _stroke(draw, [tuple(q[0]), tuple(q[2])], colour, lw)
+            _stroke(draw, [tuple(q[1]), tuple(q[3])], colour, lw)
+        label = f"{p['id']}{' H' if held[i] else ''}"
+        draw.text(tuple(q[0] + 2 * lw + 1), label, fill=colour, stroke_width=1, stroke_fill=(0, 0, 0))
     for f, c in zip(layout["fiducials"], np.asarray(located.fiducials_px)):
         r = f["radius_mm"] * local_scale_px_per_mm(Hm, f["centre_mm"])
         draw.ellipse([c[0] - r, c[1] - r, c[0] + r, c[1] + r], outline=(255, 0, 0), width=lw)
@@ -107,4 +131,10 @@ def overlay(scan, located: Located, layout: dict, shrink: float = 0.3) -> np.nda
             k = max(3.0, r / 4)
             draw.line([(pt[0] - k, pt[1]), (pt[0] + k, pt[1])], fill=col, width=lw)
             draw.line([(pt[0], pt[1] - k), (pt[0], pt[1] + k)], fill=col, width=lw)
+    key = ["box: sampled area, patch id", "magenta box with X, 'H': held out of the fit"
+           if held.any() else "(no patch held out)", "red: fiducials found; yellow: reprojected"]
+    y = 4
+    for line in key:
+        draw.text((4, y), line, fill=(255, 255, 255), stroke_width=2, stroke_fill=(0, 0, 0))
+        y += 14
     return np.asarray(img, np.uint8).copy()

@@ -10,6 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .errors import ScanError
+
 __all__ = ["ScanError", "read_scan", "check_scan", "MIN_SCAN_SIDE_PX"]
 
 MIN_SCAN_SIDE_PX = 64
@@ -17,43 +19,51 @@ CLIP_HI = 254.5 / 255.0
 CLIP_LO = 0.5 / 255.0
 
 
-class ScanError(ValueError):
-    """A scan cannot be used; the message names the file and the problem."""
+_SINGLE_CHANNEL = ("1", "L", "LA", "I", "I;16", "I;16B", "I;16L", "I;16N", "F")
 
 
 def read_scan(path) -> np.ndarray:
     """Read an image file as (H, W, 3) float32 sRGB in [0, 1].
 
-    8- and 16-bit greyscale, RGB and RGBA (alpha dropped) are accepted; the EXIF orientation of
-    phone photos is applied. Raises :class:`ScanError` naming the file when it is missing,
-    unreadable, not an image, or smaller than ``MIN_SCAN_SIDE_PX`` on a side.
+    8- and 16-bit RGB and RGBA (alpha dropped) are accepted (16-bit through tifffile for TIFF,
+    Pillow otherwise); the EXIF orientation of phone photos is applied. A single-channel TIFF
+    that declares a colour filter array (a raw Bayer mosaic) is demosaiced
+    (:mod:`calibration.raw`); any other single-channel image is refused, since the calibration
+    measures three channels and a greyscale (or undeclared raw) image has one.
+
+    Raises
+    ------
+    ScanError
+        Naming the file: missing, unreadable, not an image, single-channel, or smaller than
+        ``MIN_SCAN_SIDE_PX`` on a side.
     """
     from PIL import Image, ImageOps, UnidentifiedImageError
 
     path = Path(path)
     try:
         with Image.open(path) as im:
-            im.load()
-            try:
-                im = ImageOps.exif_transpose(im)
-            except Exception:  # a broken EXIF block is not a reason to refuse the pixels
-                pass
+            fmt = im.format
             mode = im.mode
-            if mode in ("I;16", "I;16B", "I;16L", "I"):
-                a = np.asarray(im, dtype=np.float64)
-                a = a / (65535.0 if a.max() > 255 or mode.startswith("I;16") else 255.0)
-                a = np.repeat(a[..., None], 3, axis=2)
-            elif mode == "F":
-                a = np.repeat(np.asarray(im, dtype=np.float64)[..., None], 3, axis=2)
+            if mode in _SINGLE_CHANNEL:
+                a = _single_channel(path, fmt)
             else:
+                im.load()
+                try:
+                    im = ImageOps.exif_transpose(im)
+                except Exception:  # a broken EXIF block is not a reason to refuse the pixels
+                    pass
                 a = np.asarray(im.convert("RGB"), dtype=np.float64) / 255.0
     except FileNotFoundError:
         raise ScanError(f"{path}: no such file") from None
     except IsADirectoryError:
         raise ScanError(f"{path}: is a folder, not an image") from None
     except UnidentifiedImageError:
-        raise ScanError(f"{path}: not an image (or a format Pillow cannot read)") from None
-    except (OSError, ValueError, SyntaxError) as e:
+        a = _tiff_rgb(path)  # 16-bit RGB TIFF: Pillow cannot open it, tifffile can
+        if a is None:
+            raise ScanError(f"{path}: not an image (or a format Pillow cannot read)") from None
+    except (OSError, ValueError, SyntaxError, Image.DecompressionBombError) as e:
+        if isinstance(e, ScanError):
+            raise
         raise ScanError(f"{path}: unreadable image: {e}") from None
     if a.ndim != 3 or min(a.shape[:2]) < MIN_SCAN_SIDE_PX:
         raise ScanError(f"{path}: image is {a.shape[1]} x {a.shape[0]} px, too small "
@@ -61,6 +71,36 @@ def read_scan(path) -> np.ndarray:
     if not np.isfinite(a).all():
         raise ScanError(f"{path}: image holds non-finite values")
     return np.clip(a, 0.0, 1.0).astype(np.float32)
+
+
+def _single_channel(path: Path, fmt: str | None) -> np.ndarray:
+    """A demosaiced raw TIFF, or ScanError: one channel cannot calibrate colour."""
+    from .raw import read_cfa_tiff
+
+    if fmt == "TIFF":
+        rgb = read_cfa_tiff(path)
+        if rgb is not None:
+            return rgb.astype(np.float64)
+    raise ScanError(f"{path}: one channel only: a greyscale image, or raw sensor (Bayer) data "
+                    "without a colour filter pattern tag; the calibration needs colour: scan in "
+                    "RGB colour, or convert the raw file to RGB first")
+
+
+def _tiff_rgb(path: Path) -> np.ndarray | None:
+    """(H, W, 3) in [0, 1] from an RGB(A) TIFF Pillow cannot open, or None."""
+    import tifffile
+
+    try:
+        with tifffile.TiffFile(path) as tif:
+            data = tif.pages[0].asarray()
+    except Exception:  # not a TIFF tifffile reads either: the caller says "not an image"
+        return None
+    if data.ndim == 2 or (data.ndim == 3 and data.shape[2] == 1):
+        return _single_channel(path, "TIFF")
+    if data.ndim != 3 or data.shape[2] < 3 or data.dtype.kind not in "uf":
+        return None
+    scale = float(np.iinfo(data.dtype).max) if data.dtype.kind == "u" else 1.0
+    return data[..., :3].astype(np.float64) / scale
 
 
 def _chart_corners_px(located, layout) -> np.ndarray:

@@ -25,6 +25,7 @@ File format (schema 1; per-channel arrays are [r, g, b], linear RGB, d in mm)::
     n_train = 72
     n_holdout = 18
     dE00_mean = ...  dE00_median = ...  dE00_p95 = ...  dE00_max = ...
+    inconsistent = ["..."]              # only when written with --accept-inconsistent
 
 :func:`apply_calibration` stores the model in the user's tile profile folder as
 ``<user_profile_dir()>/tiles/<tile>.toml``: a file that inherits the shipped profile of the same
@@ -126,8 +127,12 @@ def _floats(a) -> list[float]:
 
 def write_calibration(path: str | os.PathLike, fit, *, printer_id: str, tile_id: str,
                       chart_version: str, depths: Sequence[float], scans: Sequence[str],
-                      layers: Sequence[int] | None = None) -> Path:
-    """Write ``fit`` (:class:`calibration.fit.AirlightFit`) to ``path`` atomically; return it."""
+                      layers: Sequence[int] | None = None, problems: Sequence[str] = ()) -> Path:
+    """Write ``fit`` (:class:`calibration.fit.AirlightFit`) to ``path`` atomically; return it.
+
+    ``problems``: inconsistencies the user accepted (``calibrate fit --accept-inconsistent``),
+    kept as ``fit.inconsistent``.
+    """
     from fab.exchange.atomic import atomic_write_text
 
     data: dict[str, Any] = {
@@ -145,6 +150,8 @@ def write_calibration(path: str | os.PathLike, fit, *, printer_id: str, tile_id:
                    "rms_residual": _floats(fit.rms_residual), "max_residual": _floats(fit.max_residual),
                    "n_train": int(fit.n_train), "n_holdout": int(fit.n_holdout),
                    **{f"dE00_{k}": float(v) for k, v in fit.dE00.items()}}
+    if problems:
+        data["fit"]["inconsistent"] = [str(t) for t in problems]
     header = ("# Airlight calibration: K' = K exp(-sigma d) + A (1 - exp(-beta d)), per channel "
               "[r, g, b], linear RGB, d in mm.\n# Written by 'multilayer calibrate fit'; apply with "
               "'multilayer calibrate apply'.")

@@ -3,17 +3,20 @@
 Sub-commands::
 
     multilayer calibrate chart --printer ID --tile ID --out DIR [--seed N]
-    multilayer calibrate fit DIR SCAN=N ... [--out DIR]
+    multilayer calibrate fit DIR SCAN=N ... [--out DIR] [--accept-inconsistent]
     multilayer calibrate apply calibration.toml --tile ID
     multilayer calibrate run --printer ID --tile ID --out DIR [--watch DIR] [--depths 0,1,2,4,8]
+    multilayer calibrate colorchecker PHOTO [--corners "x,y;x,y;x,y;x,y"] [--json]
 
 ``SCAN=N``: N is the number of tiles laid over the printed chart in that scan; the depth is
 ``N x tile.layer_spacing_mm`` (tile plus film). Exit codes: 0 done; 1 I/O or device failure;
 2 bad input (arguments, scans, a fit that fails): nothing written or applied.
 
-Uneven light: before fitting, each scan is flat-fielded with a plane fitted, per channel, to the
-unprinted white gutters between the patches (they span the whole chart), whose brightest point
-on the chart is taken as the nominal exposure, so a smooth light fall-off is removed (``--no-flat-field`` turns it off).
+Uneven light: before fitting, each scan is divided by a plane fitted, per channel, to the
+unprinted white gutters between the patches (normalised to its mean over the patches), and all
+scans by the depth-0 scan's mean white, so the printed white is 1 (:mod:`calibration.flatfield`;
+``--no-flat-field`` turns it off). Scans that do not belong together (another chart, a wrong N)
+are named and nothing is written unless ``--accept-inconsistent`` (:mod:`calibration.consistency`).
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["add_parser", "run", "parse_scan_args", "flat_field", "white_samples", "measure_scans"]
+__all__ = ["add_parser", "run", "parse_scan_args", "measure_scans"]
 
 PROG = "multilayer calibrate"
 IMAGE_SUFFIXES = (".png", ".jpg", ".jpeg", ".tif", ".tiff", ".bmp", ".webp")
@@ -59,6 +62,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     f.add_argument("--no-flat-field", action="store_true", help="do not correct uneven light")
     f.add_argument("--accept-problems", action="store_true",
                    help="fit even if a scan check (exposure, focus, coverage) complains")
+    f.add_argument("--accept-inconsistent", action="store_true",
+                   help="write the fit even if a scan disagrees with the others or with the fitted "
+                        "model (another chart, a wrong N); the problems are kept in calibration.toml")
     f.set_defaults(func=run_fit)
 
     a = sub.add_parser("apply", help="store a calibration with its tile profile (user folder)")
@@ -78,11 +84,15 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     r.add_argument("--timeout", type=float, default=3600.0,
                    help="--watch: seconds to wait for each scan (default 3600)")
     r.set_defaults(func=run_guided)
-    k = sub.add_parser("colorchecker", help="read a physical ColorChecker Classic from a photo, given its corners")
+    k = sub.add_parser("colorchecker", help="read a physical ColorChecker Classic from a photo",
+                       description="Find a ColorChecker Classic in a photo or scan (or take its "
+                                   "corners from --corners), sample its 24 patches and compare "
+                                   "them with colour-science's reference values.")
     k.add_argument("photo", help="photo or scan of the chart (flat, evenly lit)")
-    k.add_argument("--corners", required=True, type=_corners_arg,
+    k.add_argument("--corners",
                    help="outer corners of the patch grid in pixels, 'x,y;x,y;x,y;x,y': top-left "
-                        "(dark skin), top-right, bottom-right (black), bottom-left (white)")
+                        "(dark skin), top-right, bottom-right (black), bottom-left (white); "
+                        "default: found in the photo")
     k.add_argument("--json", action="store_true", help="machine-readable output")
     k.set_defaults(func=run_colorchecker)
     p.set_defaults(func=lambda args: (p.print_help(sys.stderr), 2)[1])
@@ -129,102 +139,6 @@ def parse_scan_args(items: list[str]) -> list[tuple[str, int]]:
     return out
 
 
-def patch_centres(layout: dict) -> np.ndarray:
-    r = np.array([p["rect_mm"] for p in layout["patches"]], float)
-    return np.c_[(r[:, 0] + r[:, 2]) / 2, (r[:, 1] + r[:, 3]) / 2]
-
-
-def white_samples(scan: np.ndarray, located, layout: dict, step_mm: float = 0.5
-                  ) -> tuple[np.ndarray, np.ndarray]:
-    """Points of unprinted (white) chart between the patches, and their linear scan values.
-
-    Sampled along the middle of the white gutters right of and below every patch, every
-    ``step_mm``, away from the fiducial discs and the chart edge; points that fall outside the
-    scan are dropped. Returns chart positions (k, 2) mm and linear values (k, 3). The gutters
-    span the whole chart (the white patches do not: a few, clustered), so the light field fitted
-    to them is not extrapolated.
-    """
-    from scipy import ndimage
-
-    from calibration.detect import apply_homography
-    from fab.colour import srgb_to_linear
-
-    g = float(layout.get("gutter_mm", 0.0))
-    w, h = layout["size_mm"]
-    rects = np.array([p["rect_mm"] for p in layout["patches"]], float)
-    if g <= 0:
-        return np.zeros((0, 2)), np.zeros((0, 3))
-    pts = []
-    for x0, y0, x1, y1 in rects:
-        t = np.arange(x0 + 0.25 * g, x1 - 0.25 * g, step_mm)
-        pts.append(np.c_[t, np.full_like(t, y1 + g / 2)])
-        t = np.arange(y0 + 0.25 * g, y1 - 0.25 * g, step_mm)
-        pts.append(np.c_[np.full_like(t, x1 + g / 2), t])
-    xy = np.concatenate(pts)
-    keep = (xy[:, 0] > g / 2) & (xy[:, 0] < w - g / 2) & (xy[:, 1] > g / 2) & (xy[:, 1] < h - g / 2)
-    for f in layout["fiducials"]:
-        keep &= np.hypot(*(xy - f["centre_mm"]).T) > 1.6 * f["radius_mm"] + g
-    for x0, y0, x1, y1 in rects:  # never inside a patch (guards against odd layouts)
-        keep &= ~((xy[:, 0] > x0 - g / 4) & (xy[:, 0] < x1 + g / 4) & (xy[:, 1] > y0 - g / 4) & (xy[:, 1] < y1 + g / 4))
-    xy = xy[keep]
-    scan = np.asarray(scan, np.float32)
-    H, W = scan.shape[:2]
-    px = apply_homography(located.homography, xy)
-    inside = (px[:, 0] >= 0) & (px[:, 0] <= W - 1) & (px[:, 1] >= 0) & (px[:, 1] <= H - 1)
-    xy, px = xy[inside], px[inside]
-    vals = np.stack([ndimage.map_coordinates(scan[..., c], [px[:, 1], px[:, 0]], order=1)
-                     for c in range(3)], 1)
-    return xy, srgb_to_linear(vals).astype(np.float64)
-
-
-def flat_field(means: np.ndarray, layout: dict,
-               samples: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Divide out a smooth light field estimated from unprinted white.
-
-    A plane ``g(x, y) = a + b x + c y`` per channel is fitted (least squares, points off by more
-    than 4 robust sigmas dropped) to ``samples`` = (chart positions mm, linear values) of white
-    (from :func:`white_samples`; default: the means of the ``white`` patches), and scaled so its
-    brightest point on the chart is 1: uneven light is taken as a fall-off from the scanner's
-    nominal exposure, which sets the scale of A. Every patch is divided by it. Fewer than 4
-    samples: the values come back unchanged.
-
-    Returns (corrected means, gain per patch (N, 3)).
-    """
-    w, h = layout["size_mm"]
-
-    def design(xy):
-        return np.c_[np.ones(len(xy)), xy[:, 0] / w - 0.5, xy[:, 1] / h - 0.5]
-
-    if samples is None:
-        kinds = np.array([p["kind"] for p in layout["patches"]])
-        ok = (kinds == "white") & np.isfinite(means).all(1)
-        sxy, svals = patch_centres(layout)[ok], means[ok]
-    else:
-        sxy, svals = samples
-    X = design(np.asarray(sxy, float))
-    Xp = design(patch_centres(layout))
-    corners = np.array([[1, -0.5, -0.5], [1, 0.5, -0.5], [1, 0.5, 0.5], [1, -0.5, 0.5]])
-    gain = np.ones_like(means)
-    if len(X) < 4:
-        return means, gain
-    for c in range(3):
-        v = np.asarray(svals[:, c], float)
-        keep = np.isfinite(v)
-        for _ in range(3):
-            coef, *_ = np.linalg.lstsq(X[keep], v[keep], rcond=None)
-            r = v - X @ coef
-            mad = 1.4826 * np.median(np.abs(r[keep])) + 1e-9
-            new = np.isfinite(v) & (np.abs(r) < 4 * mad)
-            if new.sum() < 4 or (new == keep).all():
-                break
-            keep = new
-        peak = float((corners @ coef).max())
-        if peak <= 1e-6:
-            continue
-        gain[:, c] = Xp @ (coef / peak)  # brightest point of the chart = nominal exposure
-    return means / gain, gain
-
-
 def _load_layout_with_ids(folder: Path) -> dict:
     from calibration.chart import load_layout
 
@@ -233,13 +147,25 @@ def _load_layout_with_ids(folder: Path) -> dict:
 
 def measure_scans(folder: Path, scans: list[tuple[str, int]], layout: dict, spacing_mm: float, *,
                   flat: bool = True, accept_problems: bool = False, say=print):
-    """Read, locate, check and sample every scan. Returns (measurements {depth: (N,3)}, overlays
-    {name: image}, depths per scan). Raises ScanError / UsageError with a clear message."""
+    """Read, locate, check and sample every scan.
+
+    With ``flat``, each scan's light field is divided out (:func:`calibration.flatfield.flat_field`)
+    and all scans are scaled by the depth-0 scan's mean white, so the printed white is 1.
+
+    Returns
+    -------
+    measurements : {depth mm: (N, 3) linear}
+    overlays : {scan stem: (scan path, Located)}, to draw the overlays once the fit is known
+    labels : {depth mm: (scan path, N)}
+
+    Raises ScanError / UsageError with a clear message.
+    """
     from calibration.detect import locate_chart
+    from calibration.flatfield import flat_field, white_samples
     from calibration.sample import overlay, sample_patches
     from calibration.scans import ScanError, check_scan, read_scan
 
-    measurements, overlays, problems_all = {}, {}, []
+    measurements, overlays, labels, whites = {}, {}, {}, {}
     for path_text, n in scans:
         path = Path(path_text)
         if not path.exists() and (folder / path_text).exists():
@@ -251,16 +177,23 @@ def measure_scans(folder: Path, scans: list[tuple[str, int]], layout: dict, spac
             text = f"{path}: " + "; ".join(problems)
             if not accept_problems:
                 raise ScanError(text + " (rescan, or pass --accept-problems)")
-            problems_all.append(text)
             say(f"warning: {text}")
         means, _spread = sample_patches(scan, located, layout)
+        depth = round(n * spacing_mm, 9)
         if flat:
-            means, _ = flat_field(means, layout, white_samples(scan, located, layout))
-        measurements[round(n * spacing_mm, 9)] = means
-        overlays[path.stem] = overlay(scan, located, layout)
+            means, _, whites[depth] = flat_field(means, layout, white_samples(scan, located, layout))
+        measurements[depth] = means
+        labels[depth] = (str(path), n)
+        overlays[path.stem] = (path, located)
         say(f"  {path.name}: N = {n} ({n * spacing_mm:.3f} mm), chart found "
             f"(residual {located.residual_px:.2f} px)")
-    return measurements, overlays
+    if flat and 0.0 in whites:
+        unit = whites[0.0]
+        if not (np.isfinite(unit).all() and (unit > 0).all()):
+            raise ScanError(f"{labels[0.0][0]}: the white between the patches cannot be measured, "
+                            "so the light cannot be evened out (or pass --no-flat-field)")
+        measurements = {d: m / unit for d, m in measurements.items()}
+    return measurements, overlays, labels
 
 
 # --- chart ---------------------------------------------------------------------------------------
@@ -298,13 +231,37 @@ def run_chart(args: argparse.Namespace) -> int:
 
 # --- fit -----------------------------------------------------------------------------------------
 
+def _records(meas: dict, labels: dict) -> list:
+    from calibration.consistency import ScanValues
+
+    return [ScanValues(Path(labels[d][0]).name, labels[d][1], d, m) for d, m in sorted(meas.items())]
+
+
+def _inconsistent(problems: list[str]) -> Exception:
+    from calibration.fit import CalibrationError
+
+    return CalibrationError("inconsistent scans: " + "; ".join(problems) + "; check the scans and "
+                            "their N (or pass --accept-inconsistent to write the fit anyway)")
+
+
 def fit_folder(folder: Path, scans: list[tuple[str, int]], out: Path, *, seed: int = 0,
-               flat: bool = True, accept_problems: bool = False, say=print):
-    """Everything ``calibrate fit`` does; raises on bad input before writing anything."""
+               flat: bool = True, accept_problems: bool = False,
+               accept_inconsistent: bool = False, say=print):
+    """Everything ``calibrate fit`` does; raises on bad input before writing anything.
+
+    Every scan is checked against the others and against the fitted model
+    (:mod:`calibration.consistency`); one that does not fit is named and nothing is written,
+    unless ``accept_inconsistent`` (then the problems are warnings, kept in calibration.toml).
+    The images are rendered before anything is written, calibration.toml last.
+    """
+    from calibration.consistency import fit_problems, same_chart_problems, tile_count_problems
     from calibration.fit import fit_airlight
-    from calibration.report import plot_fit, write_overlay
+    from calibration.report import png_bytes, render_fit
+    from calibration.sample import overlay
+    from calibration.scans import read_scan
     from calibration.store import write_calibration
     from fab.colour import srgb_to_linear
+    from fab.exchange.atomic import atomic_write_bytes
     from profiles import load_tile
 
     layout = _load_layout_with_ids(folder)
@@ -314,23 +271,41 @@ def fit_folder(folder: Path, scans: list[tuple[str, int]], out: Path, *, seed: i
                          "made for; write it with 'multilayer calibrate chart'")
     tile = load_tile(tile_id)
     spacing = tile.layer_spacing_mm
-    measurements, overlays = measure_scans(folder, scans, layout, spacing, flat=flat,
-                                           accept_problems=accept_problems, say=say)
+    measurements, overlays, labels = measure_scans(folder, scans, layout, spacing, flat=flat,
+                                                   accept_problems=accept_problems, say=say)
     ok = np.all([np.isfinite(m).all(1) for m in measurements.values()], axis=0)
     if not ok.all():
         say(f"warning: {int((~ok).sum())} patches fall outside some scan and are left out")
     nominal = srgb_to_linear(np.array([p["srgb"] for p in layout["patches"]], float)).astype(float)
     names = [p["name"] for p in layout["patches"]]
     meas = {d: m[ok] for d, m in measurements.items()}
+    records = _records(meas, labels)
+    problems = same_chart_problems(records, nominal[ok], str(folder / "chart.json"))
+    if not problems:
+        problems = tile_count_problems(records)
+    if problems and not accept_inconsistent:
+        raise _inconsistent(problems)
     fit = fit_airlight(nominal[ok], meas, seed=seed, names=[n for n, k in zip(names, ok) if k])
+    if not problems:
+        problems = fit_problems(fit, records, nominal[ok], seed=seed)
+        if problems and not accept_inconsistent:
+            raise _inconsistent(problems)
+    for text in problems:
+        say(f"warning: {text} (written anyway: --accept-inconsistent)")
+
+    images = {"fit.png": png_bytes(render_fit(fit, meas, layer_spacing_mm=spacing))}
+    holdout = np.zeros(len(ok), bool)
+    holdout[np.flatnonzero(ok)[fit.holdout]] = True
+    for name, (path, located) in overlays.items():
+        images[f"overlay_{name}.png"] = png_bytes(overlay(read_scan(path), located, layout,
+                                                          holdout=holdout))
     out.mkdir(parents=True, exist_ok=True)
+    for name, data in images.items():
+        atomic_write_bytes(out / name, data)
     cal_path = write_calibration(out / "calibration.toml", fit, printer_id=printer_id,
                                  tile_id=tile_id, chart_version=layout["version"],
                                  depths=sorted(meas), scans=[s for s, _ in sorted(scans, key=lambda t: t[1])],
-                                 layers=sorted(n for _, n in scans))
-    plot_fit(fit, meas, out / "fit.png", layer_spacing_mm=spacing)
-    for name, img in overlays.items():
-        write_overlay(out / f"overlay_{name}.png", img)
+                                 layers=sorted(n for _, n in scans), problems=problems)
     return fit, cal_path, tile
 
 
@@ -351,6 +326,7 @@ def run_fit(args: argparse.Namespace) -> int:
         fit, cal_path, tile = fit_folder(folder, scans, out, seed=args.seed,
                                          flat=not args.no_flat_field,
                                          accept_problems=args.accept_problems,
+                                         accept_inconsistent=args.accept_inconsistent,
                                          say=lambda t: print(t, file=sys.stderr))
     except _fit_errors() as exc:
         return _err("fit", f"{exc}; nothing written")
@@ -524,40 +500,56 @@ def run_guided(args: argparse.Namespace) -> int:
     return 0
 
 
-def _corners_arg(text: str) -> list[tuple[float, float]]:
-    """``"x,y;x,y;x,y;x,y"`` -> four (x, y) points; argparse type."""
+def parse_corners(text: str) -> list[tuple[float, float]]:
+    """``"x,y;x,y;x,y;x,y"`` -> four (x, y) points; :class:`UsageError` otherwise (the values are
+    checked further by :func:`calibration.colorchecker.check_corners`)."""
     try:
         points = [tuple(float(v) for v in item.split(",")) for item in text.replace(" ", "").split(";") if item]
     except ValueError:
         points = []
     if len(points) != 4 or any(len(p) != 2 for p in points):
-        raise argparse.ArgumentTypeError(f"{text!r}: expected four corners 'x,y;x,y;x,y;x,y' in pixels")
+        raise UsageError(f"--corners {text!r}: expected four corners 'x,y;x,y;x,y;x,y' in pixels")
     return points
 
 
 def run_colorchecker(args: argparse.Namespace) -> int:
-    """Sample the 24 patches and compare them with colour-science's reference values."""
+    """Find (or take) the chart's corners, sample the 24 patches, compare with the reference."""
     import json
 
-    from calibration.colorchecker import read_colorchecker, reference_srgb
+    from calibration.colorchecker import check_corners, read_colorchecker, reference_srgb
+    from calibration.colorchecker_find import find_colorchecker
     from calibration.scans import ScanError, read_scan
     from fab.colour import delta_e_2000
 
     try:
         image = read_scan(args.photo)
-        srgb, names = read_colorchecker(image, args.corners)
-    except (ScanError, ValueError) as exc:
-        print(f"multilayer calibrate colorchecker: error: {exc}", file=sys.stderr)
-        return 2
+        if args.corners is None:
+            found = find_colorchecker(image, source=str(args.photo))
+            corners = found.corners_px
+            how = f"found in the photo ({found.swatches} of 24 swatches)"
+        else:
+            try:
+                corners = check_corners(parse_corners(args.corners), image.shape[1], image.shape[0])
+            except ValueError as exc:
+                raise UsageError(f"{args.photo}: --corners: {exc}") from None
+            how = "given"
+        srgb, names = read_colorchecker(image, corners)
+    except (ScanError, UsageError, ValueError) as exc:
+        return _err("colorchecker", str(exc))
     reference = reference_srgb()
     de = np.asarray(delta_e_2000(np.clip(srgb, 0, 1), np.clip(reference, 0, 1)))
     rows = [{"patch": i + 1, "name": n, "srgb": [round(float(v), 4) for v in c],
              "reference_srgb": [round(float(v), 4) for v in r], "delta_e_2000": round(float(d), 2)}
             for i, (n, c, r, d) in enumerate(zip(names, srgb, reference, de))]
+    corner_list = [[round(float(x), 1), round(float(y), 1)] for x, y in corners]
     if args.json:
-        print(json.dumps({"photo": str(args.photo), "patches": rows}, indent=2))
+        print(json.dumps({"photo": str(args.photo), "corners_px": corner_list,
+                          "corners": "found" if args.corners is None else "given",
+                          "patches": rows}, indent=2))
         return 0
-    print(f"{args.photo}: 24 patches (sRGB 0-255 as photographed; reference: colour-science)")
+    print(f"{args.photo}: chart corners {how}: "
+          + ";".join(f"{x:g},{y:g}" for x, y in corner_list))
+    print("24 patches (sRGB 0-255 as photographed; reference: colour-science)")
     for r in rows:
         got = " ".join(f"{round(255 * v):3d}" for v in r["srgb"])
         ref = " ".join(f"{round(255 * v):3d}" for v in r["reference_srgb"])

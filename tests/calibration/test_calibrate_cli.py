@@ -97,6 +97,65 @@ def test_fit_recovers_the_parameters(fitted, capsys):
     assert sorted(p.name for p in out.glob("overlay_*.png")) == sorted(f"overlay_scan_{n}.png" for n in COUNTS)
 
 
+def test_fit_has_no_bias_in_A_and_honest_uncertainties(fitted):
+    """Known parameters, 10 % light fall-off, blur, noise, perspective: every parameter within
+    0.8 % of the truth and within 3 of its reported standard deviations. (Normalising the light
+    field to its brightest corner left A 1-1.5 % off at 5-8 reported sigmas.)"""
+    _, out = fitted
+    cal = tomllib.loads((out / "calibration.toml").read_text())
+    for key, std_key, truth in (("A", "A_std", A), ("sigma_per_mm", "sigma_std_per_mm", SIGMA),
+                                ("beta_per_mm", "beta_std_per_mm", BETA)):
+        got, std = np.asarray(cal["model"][key]), np.asarray(cal["fit"][std_key])
+        assert np.abs(got / truth - 1).max() < 0.008, (key, got / truth - 1)
+        assert np.all(np.abs(got - truth) < 3 * std), (key, (got - truth) / std)
+
+
+def _foreign_scan(chart_dir, n=4):
+    """A scan of the same printer's chart printed with --seed 1 (same fiducials, patches elsewhere)."""
+    from calibration.chart import make_chart
+    from calibration.synthetic import synthetic_scan
+
+    folder, _, tile = chart_dir
+    path = folder / f"seed1_scan_{n}.png"
+    if not path.exists():
+        other = make_chart(SimpleNamespace(id="test-150dpi", dpi=150), tile, seed=1)
+        img, _ = synthetic_scan(other, A=A, sigma_per_mm=SIGMA, beta_per_mm=BETA,
+                                depth_mm=n * tile.layer_spacing_mm, rng=np.random.default_rng(3),
+                                angle_deg=33.0, perspective=0.06, blur_px=1.0, noise=0.01,
+                                light_gradient=0.1)
+        _save(path, img)
+    return path
+
+
+def test_a_scan_of_another_chart_is_named_and_nothing_written(chart_dir, tmp_path, capsys):
+    folder, paths, _ = chart_dir
+    foreign = _foreign_scan(chart_dir)
+    out = tmp_path / "out"
+    scans = [f"{paths[0]}=0", f"{paths[1]}=1", f"{paths[2]}=2", f"{foreign}=4", f"{paths[8]}=8"]
+    assert main(["calibrate", "fit", str(folder), *scans, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    line = [t for t in err.splitlines() if "error" in t]
+    assert len(line) == 1 and "seed1_scan_4.png (N = 4) does not show the same chart" in line[0]
+    assert "nothing written" in line[0] and "Traceback" not in err
+    assert not out.exists()
+    # the user insists: written, with the problem kept in calibration.toml
+    assert main(["calibrate", "fit", str(folder), *scans, "--out", str(out),
+                 "--accept-inconsistent"]) == 0
+    assert "warning: seed1_scan_4.png (N = 4)" in capsys.readouterr().err
+    cal = tomllib.loads((out / "calibration.toml").read_text())
+    assert any("seed1_scan_4.png" in t for t in cal["fit"]["inconsistent"])
+
+
+def test_swapped_tile_counts_are_named_and_nothing_written(chart_dir, tmp_path, capsys):
+    folder, paths, _ = chart_dir
+    out = tmp_path / "out"
+    scans = [f"{paths[0]}=0", f"{paths[1]}=1", f"{paths[4]}=2", f"{paths[2]}=4", f"{paths[8]}=8"]
+    assert main(["calibrate", "fit", str(folder), *scans, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "scan_4.png (N = 2) and scan_2.png (N = 4) look swapped" in err and "nothing written" in err
+    assert not out.exists()
+
+
 def test_fit_prints_uncertainties_and_the_held_out_table(chart_dir, tmp_path, capsys):
     folder, paths, _ = chart_dir
     assert main(["calibrate", "fit", str(folder), *_args(paths, (0, 1, 8)), "--out", str(tmp_path)]) == 0

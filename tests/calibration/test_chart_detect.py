@@ -230,16 +230,46 @@ def test_robust_mean_ignores_dust(chart):
     assert np.abs(got - clean).max() < 0.01
 
 
-def test_overlay_marks_boxes(chart):
+def _box_outline_px(H, rect, shrink=0.3, n=60):
+    """Scan pixels (rows, cols) along a patch's sampled box, from the TRUE homography."""
+    x0, y0, x1, y1 = rect
+    dx, dy = shrink * (x1 - x0), shrink * (y1 - y0)
+    x0, y0, x1, y1 = x0 + dx, y0 + dy, x1 - dx, y1 - dy
+    t = np.linspace(0, 1, n, endpoint=False)
+    pts = np.concatenate([np.c_[x0 + t * (x1 - x0), np.full(n, y0)], np.c_[np.full(n, x1), y0 + t * (y1 - y0)],
+                          np.c_[x1 - t * (x1 - x0), np.full(n, y1)], np.c_[np.full(n, x0), y1 - t * (y1 - y0)]])
+    p = np.rint(apply_homography(H, pts)).astype(int)
+    return p[:, 1], p[:, 0]
+
+
+def test_overlay_boxes_show_on_every_patch_and_mark_held_out(chart):
+    """Every sampled box is visible whatever the patch colour (the green boxes used to vanish on
+    green patches): along each box, the overlay differs from the patch's own colour by more than
+    150 (RGB distance, 0-255) at most of the outline; held-out patches carry magenta marks and
+    fitted ones none."""
     L = chart.layout
-    scan, _ = synthetic_scan(chart, **BORO, depth_mm=0.0, rng=np.random.default_rng(4), angle_deg=30)
+    scan, H_true = synthetic_scan(chart, **BORO, depth_mm=0.0, rng=np.random.default_rng(4), angle_deg=30)
     located = locate_chart(scan, L)
-    ov = overlay(scan, located, L)
-    assert ov.shape == scan.shape and ov.dtype == np.uint8
-    green = (ov[..., 1] == 255) & (ov[..., 0] == 0) & (ov[..., 2] == 0)
-    assert green.sum() > 20 * len(L["patches"])
-    red = (ov[..., 0] == 255) & (ov[..., 1] == 0) & (ov[..., 2] == 0)
-    assert red.sum() > 0
+    held = np.zeros(len(L["patches"]), bool)
+    held[::5] = True
+    ov = overlay(scan, located, L, holdout=held).astype(float)
+    assert ov.shape == scan.shape
+    s255 = scan.astype(float) * 255
+    green = [i for i, p in enumerate(L["patches"]) if p["srgb"] == [0.0, 1.0, 0.0]]
+    assert green  # the chart has pure green patches
+    for i, p in enumerate(L["patches"]):
+        rows, cols = _box_outline_px(H_true, p["rect_mm"])
+        x0, y0, x1, y1 = p["rect_mm"]
+        centre = np.rint(apply_homography(H_true, [(x0 + x1) / 2, (y0 + y1) / 2])).astype(int)
+        own = s255[centre[1], centre[0]]
+        # the line is 3 px wide: look at the outline pixel and its 4 neighbours
+        best = np.zeros(len(rows))
+        for dr, dc in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1)):
+            best = np.maximum(best, np.linalg.norm(ov[rows + dr, cols + dc] - own, axis=1))
+        assert np.mean(best > 150) > 0.8, (p["name"], np.mean(best > 150))
+        box = (slice(rows.min(), rows.max() + 1), slice(cols.min(), cols.max() + 1))
+        magenta = ((ov[box][..., 0] == 255) & (ov[box][..., 1] == 0) & (ov[box][..., 2] == 255)).sum()
+        assert (magenta > 10) if held[i] else (magenta == 0), (p["name"], held[i], magenta)
 
 
 # --- no chart, bad files, unusable scans --------------------------------------------------------
@@ -282,8 +312,8 @@ def test_read_scan_formats(tmp_path):
     assert np.abs(read_scan(tmp_path / "b.png") - rgb / 255.0).max() < 1e-6
     g16 = (np.arange(80 * 90, dtype=np.uint16).reshape(80, 90) * 9)
     Image.fromarray(g16).save(tmp_path / "c.png")
-    got = read_scan(tmp_path / "c.png")
-    assert got.shape == (80, 90, 3) and np.abs(got[..., 0] - g16 / 65535.0).max() < 1e-4
+    with pytest.raises(ScanError, match="c.png: one channel only"):  # grey cannot calibrate colour
+        read_scan(tmp_path / "c.png")
 
 
 def test_check_scan_flags_over_exposure(chart):
