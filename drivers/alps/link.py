@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
+from dataclasses import dataclass
 
 from drivers.transports.base import Transport
 from drivers.transports.errors import PrinterFault, ProtocolError, TransportError, TransportTimeout
@@ -30,13 +31,42 @@ from drivers.transports.errors import PrinterFault, ProtocolError, TransportErro
 from .opcodes import LINK, MAX_CHUNK, STATUS_LENGTH, StatusState
 from .status import PrinterStatus, parse_status
 
-__all__ = ["AlpsLink", "RawLink", "LinkStateError", "POWER_CYCLE_ADVICE", "data_packet"]
+__all__ = ["AlpsLink", "RawLink", "LinkStateError", "POWER_CYCLE_ADVICE", "data_packet",
+           "link_advice", "ProfileRef"]
 
 POWER_CYCLE_ADVICE = ("the printer stopped answering (after a misfeed the MD-5500 stops ACKing "
                       "until power-cycled): switch it off and on, then resume (an ALPS sheet "
                       "cannot continue mid-sheet: the sheet is printed again from the start)")
 
 Progress = Callable[[int, int], None]
+
+
+@dataclass(frozen=True)
+class ProfileRef:
+    """The printer profile a link serves, for advice: its id, its file, whether it is shipped."""
+
+    id: str
+    path: str
+    shipped: bool = False
+
+
+def link_advice(link: str, profile: ProfileRef | None = None) -> str:
+    """What to set when the printer speaks the other link: the profile key, not a class name.
+
+    ``link`` is the value the printer needs (``"raw"`` or ``"packet"``). A shipped profile is
+    not edited: the advice is a profile of one's own that inherits it.
+    """
+    who = {"raw": "an MD-5000 behind a USB-parallel cable takes raw RGL",
+           "packet": "an MD-5500 on direct USB takes only the packet link (it answers raw RGL "
+                     "with 04, unsupported)"}[link]
+    if profile is None:
+        where = "the [device] table of the printer profile"
+    elif profile.shipped:
+        where = (f"a printer profile of your own (a .toml file with inherits = \"{profile.id}\" "
+                 f"and that [device] table), passed with --printer FILE.toml")
+    else:
+        where = f"the [device] table of {profile.path}"
+    return f'{who}: set link = "{link}" in {where}'
 
 
 class LinkStateError(RuntimeError):
@@ -53,9 +83,11 @@ def data_packet(payload: bytes) -> bytes:
 class _HalfDuplex:
     """Request/reply bookkeeping shared by both links."""
 
-    def __init__(self, transport: Transport, *, timeout_s: float = 10.0):
+    def __init__(self, transport: Transport, *, timeout_s: float = 10.0,
+                 profile: ProfileRef | None = None):
         self.transport = transport
         self.timeout_s = float(timeout_s)
+        self.profile = profile                 # names the printer profile in advice
         self._reply_due: int | None = None     # bytes the pending reply must have
         self._out_of_sync: str | None = None   # why the link must be reopened
 
@@ -114,12 +146,16 @@ class _HalfDuplex:
         if not self.transport.readable:
             raise LinkStateError(f"{self.name}: this transport cannot read a status")
         self._request(LINK["status"], STATUS_LENGTH)
-        data = self._read_reply()
         try:
+            data = self._read_reply()
             return parse_status(data, device=self.name)
-        except ProtocolError:
+        except ProtocolError as exc:
             self._lose_sync("garbled status reply")
-            raise
+            raise self._garbled(exc) from None
+
+    def _garbled(self, exc: ProtocolError) -> ProtocolError:
+        """The error for a garbled reply (a link may know a likelier cause)."""
+        return exc
 
     def status(self) -> PrinterStatus:
         """Query and parse the 38-byte status."""
@@ -209,13 +245,14 @@ class AlpsLink(_HalfDuplex):
     """
 
     def __init__(self, transport: Transport, *, timeout_s: float = 10.0, max_retries: int = 3,
-                 chunk_size: int = MAX_CHUNK, drain_at_open: bool = True):
+                 chunk_size: int = MAX_CHUNK, drain_at_open: bool = True,
+                 profile: ProfileRef | None = None):
         if not transport.readable:
             raise ValueError(f"{transport.name} cannot carry replies; the MD-5500 packet link "
-                             f"needs them (write job files with RawLink)")
+                             f"needs them (a file:// device takes the job bytes as they are)")
         if not 1 <= chunk_size <= MAX_CHUNK:
             raise ValueError(f"chunk_size must be 1..{MAX_CHUNK}")
-        super().__init__(transport, timeout_s=timeout_s)
+        super().__init__(transport, timeout_s=timeout_s, profile=profile)
         self.max_retries = int(max_retries)
         self.chunk_size = int(chunk_size)
         self.drain_at_open = drain_at_open
@@ -233,9 +270,9 @@ class AlpsLink(_HalfDuplex):
         except TransportTimeout as exc:
             raise TransportTimeout(
                 self.name, f"no answer to hello: {exc.message}",
-                advice="check that the printer is on and is an MD-5500 on direct USB (an "
-                       "MD-5000 on a parallel cable takes raw RGL: use RawLink); if another "
-                       "program left it wedged, switch it off and on") from exc
+                advice="check that the printer is on and is an MD-5500 on direct USB; "
+                       + link_advice("raw", self.profile)
+                       + "; if another program left it wedged, switch it off and on") from exc
         if reply[0] != LINK["ack"]:
             self._lose_sync("bad hello reply")
             raise ProtocolError(self.name, "hello was not acknowledged", data=reply)
@@ -277,7 +314,7 @@ class AlpsLink(_HalfDuplex):
                 raise ProtocolError(self.name, f"the printer answered 'unsupported' (04) to "
                                     f"{where}", data=reply,
                                     advice="this printer does not speak the MD-5500 packet "
-                                           "link here (an MD-5000 takes raw RGL: use RawLink)")
+                                           "link here; " + link_advice("raw", self.profile))
             raise ProtocolError(self.name, f"unexpected reply to {where} "
                                 f"(expected ACK {LINK['ack']:02x} or NAK {LINK['nak']:02x})",
                                 data=reply)
@@ -294,8 +331,9 @@ class RawLink(_HalfDuplex):
     """
 
     def __init__(self, transport: Transport, *, timeout_s: float = 10.0,
-                 chunk_size: int = MAX_CHUNK, drain_at_open: bool = True):
-        super().__init__(transport, timeout_s=timeout_s)
+                 chunk_size: int = MAX_CHUNK, drain_at_open: bool = True,
+                 profile: ProfileRef | None = None):
+        super().__init__(transport, timeout_s=timeout_s, profile=profile)
         self.chunk_size = int(chunk_size)
         self.drain_at_open = drain_at_open and transport.readable
         self.drained = b""
@@ -305,6 +343,14 @@ class RawLink(_HalfDuplex):
         self._out_of_sync = None
         self.drained = self.transport.drain() if self.drain_at_open else b""
         return self
+
+    def _garbled(self, exc: ProtocolError) -> ProtocolError:
+        """A reply led by 04 (unsupported) is an MD-5500 refusing the raw RGL it was sent."""
+        if exc.data[:1] == bytes((LINK["unsupported"],)):
+            return ProtocolError(self.name, f"{exc.message.split(' [received:')[0]}; the printer "
+                                 f"answered the raw job with 04 (unsupported)", data=exc.data,
+                                 advice=link_advice("packet", self.profile))
+        return exc
 
     def send_job(self, data: bytes, progress: Progress | None = None) -> int:
         """Write the raw job in blocks (no replies are read); return the number of writes."""

@@ -12,13 +12,14 @@ from __future__ import annotations
 
 import time
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Callable, Sequence
 
-from drivers.alps.link import AlpsLink, RawLink
+from drivers.alps.link import AlpsLink, ProfileRef, RawLink
 from drivers.alps.status import PrinterStatus
 from drivers.transports import open_transport
 
-__all__ = ["SendOutcome", "send_job", "print_deadline_s"]
+__all__ = ["SendOutcome", "send_job", "print_deadline_s", "profile_ref"]
 
 
 @dataclass
@@ -44,6 +45,17 @@ class SendOutcome:
     seconds: float
     printed: bool
     status: PrinterStatus | None = None
+
+
+def profile_ref(printer) -> ProfileRef | None:
+    """Which profile file the printer came from (for advice naming the key to set)."""
+    path = getattr(printer, "path", "")
+    if not path:
+        return None
+    from profiles.printer_loader import printer_search_path
+
+    shipped = Path(path).resolve().parent == Path(printer_search_path()[-1]).resolve()
+    return ProfileRef(str(printer.id), str(path), shipped)
 
 
 def print_deadline_s(printer, tile_id: str) -> float:
@@ -87,7 +99,7 @@ def send_job(uri: str, data: bytes, printer, *, inks: Sequence[str] = (), tile_i
                 progress(len(data), len(data))
             return SendOutcome(transport.name, len(data), 1, time.monotonic() - start, False)
         link_cls = RawLink if getattr(printer, "link", "packet") == "raw" else AlpsLink
-        link = link_cls(transport, timeout_s=timeout_s)
+        link = link_cls(transport, timeout_s=timeout_s, profile=profile_ref(printer))
         link.open()
         status = link.check_cassettes(list(inks)) if inks else None
         chunks = link.send_job(data, progress)

@@ -163,9 +163,11 @@ class ShortWrite(TransportError):
 class ProtocolError(TransportError):
     """A bad or unexpected reply (``.data`` holds it)."""
 
-    default_advice = ("the printer's reply makes no sense here: check the model (MD-5500 on "
-                      "direct USB speaks the packet link, MD-5000 on a parallel cable takes raw "
-                      "RGL) and that no other program talks to it; then switch it off and on")
+    default_advice = ("the printer's reply makes no sense here: check that the printer "
+                      "profile's [device] link matches the printer (link = \"packet\" for an "
+                      "MD-5500 on direct USB, link = \"raw\" for an MD-5000 behind a "
+                      "USB-parallel cable) and that no other program talks to it; then switch "
+                      "it off and on")
 
     def __init__(self, device: str, message: str, *, data: bytes = b"",
                  advice: str | None = None):

@@ -79,8 +79,8 @@ class FileTransport(Transport):
         if n <= 0:
             return b""
         raise TransportTimeout(self.name, f"a file never answers (awaited {n} byte(s))",
-                               advice="use a link that does not read replies (RawLink), or a "
-                                      "printer transport")
+                               advice="a file:// device only takes the job bytes; to hear from "
+                                      "the printer, give its own device (usb://, serial:)")
 
     def _drain(self) -> bytes:
         return b""

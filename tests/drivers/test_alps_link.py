@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import time
 
+import numpy as np
 import pytest
 
 from drivers.alps.link import POWER_CYCLE_ADVICE, AlpsLink, LinkStateError, RawLink, data_packet
@@ -243,7 +244,8 @@ def test_unsupported_reply_is_a_protocol_error():
     link = AlpsLink(t, timeout_s=0.5).open()
     with pytest.raises(ProtocolError, match="unsupported") as info:
         link.send_job(b"\x1b\x65")
-    assert "RawLink" in info.value.advice
+    assert 'set link = "raw" in the [device] table' in info.value.advice
+    assert "RawLink" not in str(info.value)
 
 
 def test_garbage_reply_is_not_resynchronised():
@@ -282,7 +284,7 @@ def test_raw_model_ignores_hello():
     link, _ = make(timeout_s=0.1, model="alps-md5000")
     with pytest.raises(TransportTimeout, match="hello") as info:
         link.open()
-    assert "RawLink" in info.value.advice
+    assert 'set link = "raw"' in info.value.advice and "RawLink" not in str(info.value)
 
 
 # ============================================================================ raw link (MD-5000)
@@ -298,3 +300,50 @@ def test_raw_link_writes_raw_never_reads_after_data():
     assert link.wait_until_done(timeout_s=5.0, poll_s=0.0).state == StatusState.DONE
     assert sim.received == [job] and sim.stray_reads == 0
     assert all(t[:2] != LINK["data"] for t in sim.transfers[1:-1])   # no framing
+
+
+# ============================================================================ link mismatch advice
+def test_raw_rgl_to_an_md5500_says_to_set_link_packet():
+    """The MD-5500 answers raw RGL with 04 (unsupported); the status read after the raw job
+    then starts with those 04s: the advice names the profile key and value to set."""
+    from drivers.alps.link import ProfileRef
+
+    sim = SimulatedAlps("alps-md5500", decode=False)
+    ref = ProfileRef("my-alps", "/home/me/printers/my-alps.toml")
+    link = RawLink(SimTransport(sim), timeout_s=0.5, profile=ref).open()
+    link.send_job(b"\x1b\x25\x80\x41" + bytes(10) + TRAILER)
+    with pytest.raises(ProtocolError, match="04 .unsupported.") as info:
+        link.status()
+    assert info.value.advice == ('an MD-5500 on direct USB takes only the packet link (it answers '
+                                 'raw RGL with 04, unsupported): set link = "packet" in the '
+                                 '[device] table of /home/me/printers/my-alps.toml')
+
+
+@pytest.mark.parametrize("shipped", [False, True])
+def test_print_layer_names_the_profile_key_for_a_link_mismatch(tmp_path, capsys, shipped):
+    """Through the command: a shipped profile is not to be edited, so the advice is a profile of
+    one's own inheriting it; a user profile is named by its path."""
+    from PIL import Image
+
+    from fab.cli import main
+
+    png = tmp_path / "layer.png"
+    rgba = np.zeros((16, 16, 4), np.uint8)
+    rgba[4:12, 4:12] = (90, 90, 200, 255)
+    Image.fromarray(rgba).save(png)
+    if shipped:
+        args, device = ["--printer", "alps-md5500"], "sim://alps-md5000"
+    else:
+        profile = tmp_path / "mine.toml"
+        profile.write_text('schema = 1\ninherits = "alps-md5500"\nid = "mine"\nname = "m"\n'
+                           '[device]\nlink = "raw"\n')
+        args, device = ["--printer", str(profile)], "sim://alps-md5500"
+    code = main(["print-layer", str(png), "--tile", "borosilicate-4in", *args, "--device",
+                 device, "--timeout", "0.3", "--quiet"])
+    err = capsys.readouterr().err
+    assert code == 1 and "RawLink" not in err and "Traceback" not in err
+    if shipped:
+        assert 'set link = "raw" in a printer profile of your own' in err
+        assert 'inherits = "alps-md5500"' in err
+    else:
+        assert f'set link = "packet" in the [device] table of {tmp_path / "mine.toml"}' in err
