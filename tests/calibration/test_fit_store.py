@@ -239,3 +239,47 @@ def test_plot_is_written(tmp_path, fitted):
     im = np.asarray(Image.open(p).convert("RGB"))
     assert im.shape[0] > 300 and im.shape[1] > 900
     assert (np.abs(im.astype(int) - [200, 40, 40]).sum(-1) < 30).sum() > 100  # red curve and dots drawn
+
+
+# --- the fit plot -------------------------------------------------------------------------------
+
+def _dark(img, level: int = 160) -> np.ndarray:
+    return (np.asarray(img.convert("RGB")).max(axis=2) < level)
+
+
+def _text_mask(text: str, rotate: bool = False) -> np.ndarray:
+    """Fully covered pixels of ``text`` as PIL's default font draws it (black on white), cropped
+    (so grey text, whose covered pixels are darker than :func:`_dark`'s level, matches too)."""
+    from PIL import Image, ImageDraw
+
+    probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+    x0, y0, x1, y1 = probe.textbbox((0, 0), text)
+    im = Image.new("RGB", (x1 + 4, y1 + 4), "white")
+    ImageDraw.Draw(im).text((2, 2), text, fill=(0, 0, 0))
+    if rotate:
+        im = im.rotate(90, expand=True)
+    m = _dark(im, 60)
+    rows, cols = np.nonzero(m)
+    return m[rows.min():rows.max() + 1, cols.min():cols.max() + 1]
+
+
+def _count(haystack: np.ndarray, needle: np.ndarray) -> int:
+    """How many places in a dark-pixel mask hold the needle's dark pixels (all of them)."""
+    from scipy.signal import fftconvolve
+
+    hits = fftconvolve(haystack.astype(float), needle[::-1, ::-1].astype(float), mode="valid")
+    return int((hits > needle.sum() - 0.5).sum())
+
+
+def test_fit_plot_labels_its_axes_and_has_a_key(fitted):
+    """The fit plot names its y axis (in each of the 3 panels), gives the depth in mm under the
+    tile counts, and has a key naming the held-out patches (text searched for in the image)."""
+    from calibration.report import render_fit
+
+    fit, _, meas = fitted
+    img = render_fit(fit, meas, layer_spacing_mm=SPACING)
+    dark = _dark(img)
+    assert _count(dark, _text_mask("apparent linear value (printed white = 1)", rotate=True)) == 3
+    assert _count(dark, _text_mask(f"{8 * SPACING:.1f}")) >= 3       # 26.4 mm, once per panel
+    assert _count(dark, _text_mask("depth in mm")) >= 3
+    assert _count(dark, _text_mask("held-out patch")) == 1
