@@ -3,7 +3,10 @@
 A job folder holds ``job.json`` (what is printed, on what, with which profiles, and the digest of
 the stack's files), byte-exact copies of the two profile files (``printer.toml``, ``tile.toml``)
 so that a job resumes with the values it started with, and the journal (``journal.json``, see
-:mod:`drivers.jobs.journal`), which the print runner creates and keeps.
+:mod:`drivers.jobs.journal`), which the print runner keeps. The first journal (every tile
+pending) is written with the rest, inside the one atomic creation of the folder: a job folder
+either does not exist or has a journal, so a folder without one is damaged and is refused
+(:meth:`JobFolder.load_journal`), never restarted.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from typing import Any, Iterator
 
 from fab.exchange.atomic import atomic_directory
 
-from .journal import TILE_STATES, Journal, JournalError, _need
+from .journal import Journal, JournalError, _need
 
 try:
     import fcntl
@@ -142,8 +145,8 @@ class JobFolder:
 
     @classmethod
     def create(cls, root: Path, stack_dir: Path, printer_profile: Any, tile_profile: Any,
-               device: str, *, dry_run: bool) -> "JobFolder":
-        """Create a new job folder atomically (no journal yet: the runner saves the first one).
+               device: str, *, dry_run: bool, inks_per_tile: list[list[str]]) -> "JobFolder":
+        """Create a new job folder atomically, with its first journal (seq 1, all pending).
 
         Parameters
         ----------
@@ -157,6 +160,8 @@ class JobFolder:
             The device URI printed to.
         dry_run : bool
             Recorded in ``job.json``.
+        inks_per_tile : list of list of str
+            The passes of each tile in print order (one list per layer), for the journal.
 
         Returns
         -------
@@ -167,10 +172,12 @@ class JobFolder:
         Raises
         ------
         JournalError
-            If the stack cannot be read or a profile file changed since it was loaded.
+            If the stack cannot be read, a profile file changed since it was loaded, or
+            ``inks_per_tile`` does not give one list per layer.
         """
         root, stack_dir = Path(root), Path(stack_dir).resolve()
         digest, n_tiles = stack_digest(stack_dir), len(_layer_images(stack_dir))
+        Journal.new("check", n_tiles, inks_per_tile)     # the ink lists are fine before we start
         copies: dict[str, bytes] = {}
         for name, prof in (("printer.toml", printer_profile), ("tile.toml", tile_profile)):
             try:
@@ -200,6 +207,7 @@ class JobFolder:
                 (tmp / "job.json").write_text(text + "\n", encoding="utf-8")
                 for name, raw in copies.items():
                     (tmp / name).write_bytes(raw)
+                Journal.new(job_id, n_tiles, inks_per_tile).save(tmp / "journal.json")
         return cls(root / job_id, job_id, manifest)
 
     @classmethod
@@ -223,6 +231,18 @@ class JobFolder:
             raise JournalError(f"{folder}: no such print job (list the jobs to see their ids)")
         manifest = _read_manifest(folder)
         return cls(folder, manifest["job_id"], manifest)
+
+    def load_journal(self) -> Journal:
+        """The job's journal (:meth:`Journal.load`: from the backup if the live file is
+        damaged). JournalError if it is unusable, missing (a damaged folder: every job folder is
+        created with one) or another job's."""
+        jp = self.journal_path
+        journal = Journal.load(jp)
+        n = self.manifest["n_tiles"]
+        _need(journal.job_id == self.job_id and len(journal.tiles) == n, str(jp),
+              f"belongs to job {journal.job_id!r} with {len(journal.tiles)} tiles, but job.json "
+              f"is {self.job_id!r} with {n}; not used")
+        return journal
 
     def check_stack(self) -> None:
         """Raise JournalError if the stack's files changed since the job was created."""
@@ -269,18 +289,10 @@ class JobFolder:
 
 
 def _summary(job: JobFolder) -> dict[str, Any]:
-    jp = job.journal_path
-    if not jp.exists() and not jp.with_name(jp.name + ".bak").exists():
-        return {"state": "not-started", "n_tiles": job.manifest["n_tiles"],
-                "counts": {s: 0 for s in TILE_STATES}, "interrupted": [],
-                "recovered_from_backup": False}
     try:
-        journal = Journal.load(jp)
+        journal = job.load_journal()
     except JournalError as exc:
         return {"error": str(exc)}
-    if journal.job_id != job.job_id or len(journal.tiles) != job.manifest["n_tiles"]:
-        return {"error": f"{jp}: belongs to job {journal.job_id!r} with {len(journal.tiles)} "
-                         f"tiles, but job.json is {job.job_id!r} with {job.manifest['n_tiles']}"}
     summary = journal.summary()
     if journal.recovery_note:
         summary["recovery_note"] = journal.recovery_note
@@ -290,9 +302,10 @@ def _summary(job: JobFolder) -> dict[str, Any]:
 def list_jobs(root: Path) -> list[tuple[JobFolder, dict]]:
     """Every job folder under ``root`` with its journal summary, newest first.
 
-    A job whose ``job.json`` or journal is unusable is listed with ``{"error": message}`` (its
-    JobFolder then has the folder name as id and an empty manifest if ``job.json`` is broken).
-    A job with no journal yet has state ``"not-started"``. Hidden entries are skipped.
+    A job whose ``job.json`` or journal is unusable (or missing: see :meth:`JobFolder.
+    load_journal`) is listed with ``{"error": message}`` (its JobFolder then has the folder name
+    as id and an empty manifest if ``job.json`` is broken). Hidden entries (a folder still being
+    created) are skipped.
     """
     root = Path(root)
     if not root.is_dir():

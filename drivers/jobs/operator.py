@@ -7,7 +7,7 @@ clean); :class:`AutoOperator` is ``--yes``: it confirms everything, decides noth
 (``interactive`` is False, so the runner asks the command-line flags instead).
 
 Public objects: :class:`Operator`, :class:`TerminalOperator`, :class:`AutoOperator`,
-:func:`progress_bar`.
+:func:`progress_bar`, :func:`format_duration`.
 """
 
 from __future__ import annotations
@@ -16,7 +16,21 @@ import sys
 from collections.abc import Sequence
 from typing import Protocol, TextIO, runtime_checkable
 
-__all__ = ["Operator", "TerminalOperator", "AutoOperator", "progress_bar"]
+__all__ = ["Operator", "TerminalOperator", "AutoOperator", "progress_bar", "format_duration"]
+
+
+def format_duration(seconds: float) -> str:
+    """A duration for the operator: ``"45 s"`` below 2 min, else ``"3.5 min"``, never ``0 min``.
+
+    Parameters
+    ----------
+    seconds : float
+        The duration, s (>= 0).
+    """
+    s = max(float(seconds), 0.0)
+    if s < 120:
+        return f"{s:.0f} s" if s >= 9.5 else f"{s:.2g} s"
+    return f"{s / 60:.1f} min"
 
 
 def progress_bar(fraction: float, width: int = 24) -> str:

@@ -13,8 +13,14 @@ Status while printing reaches the runner as :class:`TileStatus`: the index of th
 head, found from the head cassette of the MD-5500 status (a run of passes of the same ink, e.g.
 two white passes, shows as the first of them until the head changes ink).
 
+**Devices that keep records** (a RIP's hot folder) may also offer ``begin_send(prepared) ->
+dict`` (the device's name for the coming send, e.g. a job id and file names, which the runner
+journals *before* sending) and ``settle_send(device_job) -> SendVerdict`` (what the device's own
+records say became of that send), so that a tile left ``sent`` or ``held`` is settled from the
+device rather than by the operator's guess. The ALPS printer keeps no such records.
+
 Public objects: :class:`TileDriver`, :class:`PreparedTile`, :class:`TileStatus`,
-:class:`TileOutcome`, :class:`AlpsTileDriver`, :func:`check_stack_fits_tile`,
+:class:`TileOutcome`, :class:`SendVerdict`, :class:`AlpsTileDriver`, :func:`check_stack_fits_tile`,
 :data:`TILE_DRIVERS`, :func:`make_tile_driver`, :func:`pass_for_head`.
 """
 
@@ -26,7 +32,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
-__all__ = ["TileDriver", "PreparedTile", "TileStatus", "TileOutcome", "AlpsTileDriver",
+__all__ = ["TileDriver", "PreparedTile", "TileStatus", "TileOutcome", "SendVerdict",
+           "AlpsTileDriver",
            "check_stack_fits_tile", "TILE_DRIVERS", "make_tile_driver", "pass_for_head",
            "printer_for_stack"]
 
@@ -97,6 +104,19 @@ class TileOutcome:
     seconds: float
 
 
+@dataclass(frozen=True)
+class SendVerdict:
+    """What a device's own records say about one earlier send of a tile.
+
+    ``verdict``: ``"printed"``, ``"rejected"``, ``"withdrawn"`` (its files were taken back
+    before the printer had them: nothing can print) or ``"unknown"``; ``text``: one line for
+    the operator, naming the evidence.
+    """
+
+    verdict: str
+    text: str
+
+
 class TileDriver(Protocol):
     """What the runner needs from a printer driver.
 
@@ -132,6 +152,21 @@ class TileDriver(Protocol):
 
 
 _MEDIA_TEXT = {"ohp": "OHP film", "ohp-fine": "OHP film", "special-ohp": "OHP film"}
+#: URI prefixes an ALPS printer is reached by (lower case).
+ALPS_URI_PREFIXES = ("usb://", "serial:", "serial+", "file://", "sim://alps")
+
+
+def check_alps_uri(printer: Any, uri: str) -> None:
+    """ValueError unless ``uri`` is a device an ALPS thermal printer can be reached by."""
+    if str(uri).lower().startswith(ALPS_URI_PREFIXES):
+        return
+    why = ("hotfolder:// is a RIP's hot folder, for flatbed printers"
+           if str(uri).lower().startswith("hotfolder:") else
+           "sim://rip and sim://escp2 simulate flatbed printers"
+           if str(uri).lower().startswith("sim://") else "")
+    raise ValueError(f"{uri}: printer {printer.id} (ALPS thermal transfer) is reached over "
+                     f"usb://VID:PID, serial:<pyserial url>, file://PATH or sim://alps-md5500"
+                     + (f"; {why}" if why else ""))
 
 
 def pass_for_head(inks: Sequence[str], head: str | None, current: int | None) -> int | None:
@@ -168,6 +203,7 @@ class AlpsTileDriver:
                  timeout_s: float = 10.0, poll_s: float | None = None,
                  print_timeout_s: float | None = None, **transport_options):
         check_stack_fits_tile(stack, tile, "the stack")
+        check_alps_uri(printer, device_uri)
         self.printer, self.tile, self.stack = printer, tile, stack
         self.device = str(device_uri)
         self.n_tiles = int(stack.n_layers)

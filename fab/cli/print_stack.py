@@ -7,7 +7,13 @@ prints every tile through :class:`drivers.jobs.runner.JobRunner`, journalling ea
 ``--resume JOB`` continues a stopped job; ``--dry-run`` prints on the simulated printer
 (``sim://<model>?out=<job>/dry-run/sheets``) and then writes what the stack would look like
 (:func:`drivers.jobs.dryrun.write_dry_run_pictures`) into ``<job>/dry-run/``. The device URI of a
-dry run is stored without its ``out`` folder and completed from the job folder at run time.
+dry run is stored without its ``out`` folder and completed from the job folder at run time. On a
+flatbed's simulated RIP a dry run removes each tile's print file once the RIP's verdict is in
+(``--keep-dry-run-files`` keeps them).
+
+The device is checked (the driver is made) before the job folder is created, so a bad device is
+exit 2 with no job left behind. The job folder is created with its first journal in one atomic
+step; the job then always has a journal, and a folder without one is refused as damaged.
 
 Exit codes: 0 every tile done (or skipped); 1 stopped on a printer error (a tile held or
 failed: the message says what to do, then resume); 2 bad input (stack, profile, arguments,
@@ -51,12 +57,18 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                                                       "confirm that held tiles were fixed")
     p.add_argument("--json", action="store_true", help="a JSON summary on stdout at the end")
     p.add_argument("--resume", metavar="JOB", help="continue a stopped job (id or folder)")
-    for flag, what in (("reprint", "print tile N again"), ("skip", "leave tile N out"),
-                       ("printed", "tile N printed completely: keep it")):
+    for flag, what, which in (
+            ("reprint", "print tile N again", "an interrupted, held or failed tile"),
+            ("skip", "leave tile N out", "an interrupted, held or failed tile"),
+            ("printed", "tile N printed completely: keep it", "an interrupted or held tile")):
         p.add_argument(f"--{flag}", type=int, action="append", default=[], metavar="N",
-                       help=f"on resume, for an interrupted (or held/failed) tile: {what}")
+                       help=f"on resume, for {which}: {what}")
     p.add_argument("--timeout", type=float, default=10.0,
                    help="deadline per transfer, seconds (default 10)")
+    p.add_argument("--keep-dry-run-files", dest="keep_files", action="store_true",
+                   help="dry runs on a flatbed: keep each tile's print file (TIFF) in the "
+                        "simulated RIP's folders (by default it is removed once the RIP's "
+                        "verdict is in; its report stays)")
     p.add_argument("--allow-unverified-white", dest="allow_unverified", action="store_true",
                    help="ESC/P2 flatbeds: send to a real printer although the profile's white "
                         "channel byte is unverified")
@@ -156,6 +168,8 @@ def _tile_seconds(t) -> float | None:
 
 
 def _plan_text(driver, printer, tile, tiles: list[int], n: int, dry: bool) -> str:
+    from drivers.jobs.operator import format_duration
+
     k = len(tiles)
     inks = driver.inks(tiles[0]) if tiles else []
     secs = printer.estimate_seconds(tile.id) * k
@@ -167,7 +181,7 @@ def _plan_text(driver, printer, tile, tiles: list[int], n: int, dry: bool) -> st
     per = printer.estimate_seconds(tile.id)
     lines = [f"tiles: {which} {', '.join(map(str, tiles))}" if k != n else f"tiles: {n} (0 to {n - 1})",
              f"passes per tile: {len(inks)} ({' -> '.join(inks)})",
-             f"estimated time: {f'{secs / 60:.1f} min' if secs >= 120 else f'{secs:.0f} s'} "
+             f"estimated time: {format_duration(secs)} "
              f"({per:.3g} s per tile on {printer.id}, from its profile)",
              f"cost: {money}", f"device: {driver.device}"]
     lines += driver.setup_notes()
@@ -193,12 +207,15 @@ def _load_new(args):
     return printer, tile, stack
 
 
-def _driver(printer, tile, stack, device: str, args):
+def _driver(printer, tile, stack, device: str, args, *, dry: bool):
+    """The job's TileDriver; every device check happens here, so a bad device is exit 2 before
+    a job is created (or a resumed one is changed)."""
     from drivers.jobs.tile_driver import make_tile_driver
 
     options = {"timeout_s": args.timeout}
     if getattr(printer, "driver", "") == "flatbed":
         options["allow_unverified"] = bool(getattr(args, "allow_unverified", False))
+        options["keep_files"] = bool(getattr(args, "keep_files", False)) or not dry
     try:
         driver = make_tile_driver(printer, tile, stack, device, **options)
         args.open_drivers = getattr(args, "open_drivers", []) + [driver]
@@ -292,9 +309,7 @@ def _fail(args, code: int, message: str) -> int:
 
 
 def _run(args, JobFolder, jobs_root) -> int:
-    from drivers.jobs.journal import Journal
-    from drivers.jobs.runner import (EXIT_DECISION, JobRunner, resolve_on_resume,
-                                     save_journal)
+    from drivers.jobs.runner import (EXIT_DECISION, JobRunner, count_save, resolve_on_resume)
     from fab.exchange.stack_folder import read_stack
 
     decisions = _decisions(args)
@@ -308,17 +323,19 @@ def _run(args, JobFolder, jobs_root) -> int:
     else:
         printer, tile, stack = _load_new(args)
         device = dry_run_uri(printer) if args.dry_run else (args.device or printer.default_uri)
-        driver = _driver(printer, tile, stack, device, args)
+        driver = _driver(printer, tile, stack, device, args, dry=args.dry_run)
         n = driver.n_tiles
         operator.say(f"print {args.stack} on {printer.id} ({tile.id}):\n"
                      + _plan_text(driver, printer, tile, list(range(n)), n, args.dry_run))
+        inks = [driver.inks(k) for k in range(n)]
         _close(driver)                        # the job's own driver is made below
         if not operator.confirm(f"Print these {n} tiles?"):
             code = EXIT_DECISION if not operator.interactive else 130
             raise _Fail(code, "not started: nothing was printed"
                         + ("; pass --yes when there is no terminal" if code == 3 else ""))
         folder = JobFolder.create(root, Path(args.stack), printer, tile, device,
-                                  dry_run=args.dry_run)
+                                  dry_run=args.dry_run, inks_per_tile=inks)
+        count_save()                          # the first journal, written with the folder
     hint = f"multilayer print --resume {folder.job_id}" + (
         f" --jobs-dir {args.jobs_dir}" if args.jobs_dir else "")
     with _job_lock(folder.path):
@@ -332,18 +349,13 @@ def _run(args, JobFolder, jobs_root) -> int:
                 raise _Fail(2, "a dry-run job prints on the simulator: leave out --device")
         device = (dry_run_uri(printer, folder.path) if dry else
                   args.device or folder.manifest["device"])
-        driver = _driver(printer, tile, stack, device, args)
-        started = any(p.exists() for p in (jp, jp.with_name(jp.name + ".bak"),
-                                           jp.with_name(jp.name + ".new")))
-        if args.resume and started:
-            journal = Journal.load(jp)
-            if journal.recovered_from_backup or journal.recovery_note:
-                operator.say(f"note: the journal was recovered: {journal.recovery_note}")
-            if journal.job_id != folder.job_id or len(journal.tiles) != driver.n_tiles:
-                raise _Fail(2, f"{jp}: belongs to job {journal.job_id!r} with "
-                               f"{len(journal.tiles)} tiles, not {folder.job_id!r} with "
-                               f"{driver.n_tiles}; not resumed")
-            stop = resolve_on_resume(journal, jp, operator, decisions, resume_hint=hint)
+        driver = _driver(printer, tile, stack, device, args, dry=dry)
+        journal = folder.load_journal()
+        if journal.recovery_note:
+            operator.say(f"note: the journal was recovered: {journal.recovery_note}")
+        if args.resume:
+            stop = resolve_on_resume(journal, jp, operator, decisions, resume_hint=hint,
+                                     driver=driver)
             if stop is not None:
                 return _finish(args, folder, journal, stop, device, dry, [])
             todo = [t.index for t in journal.tiles if t.state == "pending"]
@@ -355,15 +367,11 @@ def _run(args, JobFolder, jobs_root) -> int:
                     raise _Fail(code, f"stopped before the remaining tiles (the decisions above "
                                       f"are saved). Resume later with: {hint}")
         else:
-            if args.resume:
-                if decisions:
-                    raise _Fail(2, f"job {folder.job_id} never started: there is nothing to decide")
-                operator.say(f"job {folder.job_id} never started (it has no journal yet): "
-                             f"starting it now")
-            journal = Journal.new(folder.job_id, driver.n_tiles,
-                                  [driver.inks(k) for k in range(driver.n_tiles)])
-            save_journal(journal, jp)
             operator.say(f"job {folder.job_id}: {folder.path}")
+        if dry:
+            (folder.path / "dry-run").mkdir(exist_ok=True)
+            operator.say(f"dry run: the simulated printer's files and the pictures go to "
+                         f"{folder.path / 'dry-run'}")
         runner = JobRunner(journal, jp, driver, operator, resume_hint=hint)
         result = runner.run()
         pictures = []
@@ -390,6 +398,7 @@ def run_jobs(args: argparse.Namespace) -> int:
                      "n_tiles": summary.get("n_tiles", m.get("n_tiles")),
                      "counts": summary.get("counts", {}),
                      "interrupted": summary.get("interrupted", []),
+                     "uncertain": summary.get("uncertain", []),
                      "recovery_note": summary.get("recovery_note", ""),
                      "printer": m.get("printer", {}).get("id"), "tile": m.get("tile", {}).get("id"),
                      "stack": m.get("stack", {}).get("path"), "device": m.get("device"),
@@ -410,4 +419,9 @@ def run_jobs(args: argparse.Namespace) -> int:
             print(f"  {r['error']}")
         elif r["interrupted"]:
             print(f"  interrupted tiles {r['interrupted']}: resume to decide about them")
+        if r["uncertain"]:
+            print(f"  tile {r['uncertain'][0]} may have been started by a lost save: resume to "
+                  f"decide about it")
+        if r["recovery_note"]:
+            print(f"  note: the journal was recovered: {r['recovery_note']}")
     return 0

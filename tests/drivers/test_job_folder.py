@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 import shutil
 from datetime import datetime, timedelta, timezone
@@ -12,6 +13,7 @@ import pytest
 from PIL import Image
 
 from drivers.jobs import folder as fmod
+from drivers.jobs import journal as jmod
 from drivers.jobs.folder import JobFolder, jobs_root, list_jobs, stack_digest
 from drivers.jobs.journal import Journal, JournalError
 from profiles import load_printer, load_tile
@@ -61,10 +63,14 @@ def profiles():
     return load_printer("alps-md5500"), load_tile("borosilicate-4in")
 
 
+INKS = ["white", "cyan"]
+
+
 def create(root, stack, profiles, **kw):
     printer, tile = profiles
+    n = len(json.loads((Path(stack) / "stack.json").read_text())["layers"])
     return JobFolder.create(root, stack, printer, tile, kw.pop("device", "sim://alps"),
-                            dry_run=kw.pop("dry_run", False))
+                            dry_run=kw.pop("dry_run", False), inks_per_tile=[INKS] * n)
 
 
 def test_jobs_root(monkeypatch, tmp_path):
@@ -127,7 +133,16 @@ def test_job_json_and_profile_copies(tmp_path, stack, profiles, clock):
     assert (data["device"], data["dry_run"], data["n_tiles"]) == ("usb://alps", True, 3)
     assert (job.path / "printer.toml").read_bytes() == Path(printer.path).read_bytes()
     assert (job.path / "tile.toml").read_bytes() == Path(tile.path).read_bytes()
-    assert job.journal_path == job.path / "journal.json" and not job.journal_path.exists()
+    assert job.journal_path == job.path / "journal.json"
+    # the first journal is part of the atomic creation: read back independently of Journal
+    doc = json.loads(job.journal_path.read_text())
+    body = doc["journal"]
+    assert (doc["format"], body["job_id"], body["seq"], body["n_tiles"]) == (
+        "multilayer-print-journal", job.job_id, 1, 3)
+    assert [t["state"] for t in body["tiles"]] == ["pending"] * 3
+    assert [[p["ink"] for p in t["passes"]] for t in body["tiles"]] == [INKS] * 3
+    assert sorted(p.name for p in job.path.iterdir()) == ["job.json", "journal.json",
+                                                          "printer.toml", "tile.toml"]
     p2, t2 = job.load_profiles()
     assert p2.to_manifest() == printer.to_manifest() and t2.to_manifest() == tile.to_manifest()
     assert (p2.path, t2.path) == (str(job.path / "printer.toml"), str(job.path / "tile.toml"))
@@ -227,21 +242,19 @@ def test_list_jobs_newest_first_with_summaries_and_errors(tmp_path, stack, profi
         jobs.append(create(root, stack, profiles))
     clock.t = T0 + timedelta(minutes=4)
     jobs.append(create(root, stack, profiles))  # same second as jobs[4]: "-2", newer
-    inks = [["white", "cyan"]] * 3
-    j0 = Journal.new(jobs[0].job_id, 3, inks)
+    j0 = jobs[0].load_journal()
     for s in ("sending", "sent", "done"):
         j0.transition(0, s)
     j0.save(jobs[0].journal_path)
-    j1 = Journal.new(jobs[1].job_id, 3, inks)
+    j1 = jobs[1].load_journal()
     j1.transition(2, "held", "load tile 2")
     j1.save(jobs[1].journal_path)
-    (jobs[2].journal_path).write_text("{")  # broken journal, no backup
+    (jobs[2].journal_path).write_text("{")  # broken journal, no backup (the first save)
     (jobs[3].path / "job.json").write_text("garbage")  # broken job
-    j5 = Journal.new(jobs[5].job_id, 3, inks)
+    j5 = jobs[5].load_journal()
+    j5.transition(0, "sending")
     j5.save(jobs[5].journal_path)
-    j5.transition(1, "sending")
-    j5.save(jobs[5].journal_path)
-    jobs[5].journal_path.write_text("")  # recovered from the backup
+    jobs[5].journal_path.write_text("")  # recovered from the backup, one save older
     (root / ".something.partial").mkdir()  # a folder being created
     (root / "stray-file").write_text("x")
 
@@ -255,14 +268,16 @@ def test_list_jobs_newest_first_with_summaries_and_errors(tmp_path, stack, profi
     assert "job.json: not valid JSON" in summaries[jobs[3].job_id]["error"]
     broken = [job for job, _ in listed if job.path == jobs[3].path][0]
     assert broken.job_id == jobs[3].job_id and broken.manifest == {}
-    assert summaries[jobs[4].job_id]["state"] == "not-started"
-    s5 = summaries[jobs[5].job_id]
-    assert s5["state"] == "pending" and s5["recovered_from_backup"] and s5["recovery_note"]
+    assert summaries[jobs[4].job_id]["state"] == "pending"      # its journal came with it
+    s5 = summaries[jobs[5].job_id]                   # the lost save had tile 0 sending
+    assert s5["state"] == "needs-operator" and s5["uncertain"] == [0]
+    assert s5["recovered_from_backup"] and "may have started tile 0" in s5["recovery_note"]
 
 
 def test_list_jobs_reports_a_journal_of_another_job(tmp_path, stack, profiles, clock):
     root = tmp_path / "jobs"
     a = create(root, stack, profiles)
+    a.journal_path.unlink()
     Journal.new("someone-else", 3, [["cyan"]] * 3).save(a.journal_path)
     [(_, summary)] = list_jobs(root)
     assert "belongs to job 'someone-else'" in summary["error"]
@@ -278,3 +293,40 @@ def test_concurrent_creates_in_the_same_second_get_distinct_intact_folders(tmp_p
     assert len({j.job_id for j in jobs}) == 12
     opened = sorted(JobFolder.open(str(j.path)).job_id for j in jobs)
     assert opened == sorted(j.job_id for j in jobs)
+
+
+def test_a_job_folder_without_a_journal_is_damaged_and_refused(tmp_path, stack, profiles):
+    """Every job folder is created with its journal, so one without journal.json and .bak was
+    damaged: refused by load_journal and listed as an error, never restarted."""
+    root = tmp_path / "jobs"
+    job = create(root, stack, profiles)
+    job.journal_path.unlink()
+    with pytest.raises(JournalError, match="damaged") as exc:
+        job.load_journal()
+    assert "NOT restarted" in str(exc.value)
+    [(_, summary)] = list_jobs(root)
+    assert "damaged" in summary["error"] and "state" not in summary
+
+
+def test_only_a_complete_first_save_left_in_new_is_used(tmp_path, stack, profiles):
+    """A kill during the very first save of an older job folder leaves job.json and
+    journal.json.new: listing and loading agree. A pristine first save starts the job; a .new
+    with progress in it is damage."""
+    root = tmp_path / "jobs"
+    job = create(root, stack, profiles)
+    live = job.journal_path
+    new = live.with_name("journal.json.new")
+    live.rename(new)                                   # as if the rename never happened
+    journal = job.load_journal()
+    assert journal.seq == 1 and "nothing was sent yet" in journal.recovery_note
+    [(_, summary)] = list_jobs(root)
+    assert summary["state"] == "pending" and "nothing was sent yet" in summary["recovery_note"]
+    journal.transition(0, "sending")
+    text = json.loads(new.read_text())
+    text["journal"] = journal.to_dict()
+    text["sha256"] = hashlib.sha256(jmod._canonical(text["journal"])).hexdigest()
+    new.write_text(json.dumps(text))
+    with pytest.raises(JournalError, match="damaged"):
+        job.load_journal()
+    [(_, summary)] = list_jobs(root)
+    assert "damaged" in summary["error"]

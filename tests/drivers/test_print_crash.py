@@ -153,3 +153,117 @@ def test_bad_arguments_exit_2(tmp_path, capsys, tiny_stack, tiny_profiles, flags
     assert main(["print", str(tiny_stack), "--printer", str(tiny_profiles[0]), "--tile",
                  str(tiny_profiles[1]), "--jobs-dir", str(tmp_path), "--yes", *flags]) == 2
     assert words in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------------------- issue 12's cases
+_DIE_IN_FIRST_SAVE = """
+import os, signal, sys
+from pathlib import Path
+import drivers.jobs.journal as jmod
+
+def dying(path, data, *, backup=True):
+    # the very first journal save dies after writing its .new, before the rename
+    Path(str(path) + ".new").write_bytes(data)
+    os.kill(os.getpid(), signal.SIGKILL)
+
+jmod.atomic_replace_with_backup = dying
+from fab.cli import main
+sys.exit(main(sys.argv[1:]))
+"""
+
+
+def jobs_listing(capsys, jobs: Path, as_json: bool = True):
+    capsys.readouterr()
+    assert main(["jobs", "--jobs-dir", str(jobs)] + (["--json"] if as_json else [])) == 0
+    out = capsys.readouterr().out
+    return json.loads(out)["jobs"] if as_json else out
+
+
+def first_print(tiny_stack, tiny_profiles, out: Path, jobs: Path, kill_after=None):
+    return cli(["print", tiny_stack, "--printer", tiny_profiles[0], "--tile", tiny_profiles[1],
+                "--device", sim_uri(out), "--jobs-dir", jobs, "--yes", "--json"],
+               kill_after=kill_after)
+
+
+def test_killed_during_the_very_first_save_jobs_and_resume_agree(tmp_path, capsys, tiny_stack,
+                                                                 tiny_profiles, tiny_job_sha):
+    """SIGKILL inside the first journal save: ``jobs`` and ``--resume`` must tell the same story.
+    The first journal is part of the atomic job-folder creation, so no job exists at all: there
+    is nothing to resume, and printing again prints every tile once."""
+    jobs, out = tmp_path / "jobs", tmp_path / "sim"
+    env = {k: v for k, v in os.environ.items() if k != KILL_ENV}
+    died = subprocess.run([sys.executable, "-c", _DIE_IN_FIRST_SAVE, "print", str(tiny_stack),
+                           "--printer", str(tiny_profiles[0]), "--tile", str(tiny_profiles[1]),
+                           "--device", sim_uri(out), "--jobs-dir", str(jobs), "--yes"],
+                          cwd=ROOT, env=env, capture_output=True, text=True, timeout=120)
+    assert died.returncode == -signal.SIGKILL, died.stderr
+    assert jobs_listing(capsys, jobs) == []                  # no job half-made...
+    assert not [d for d in jobs.iterdir() if not d.name.startswith(".")]   # ...none to resume
+    assert ledger_counts(out) == {}                          # and nothing was sent
+    again = first_print(tiny_stack, tiny_profiles, out, jobs)
+    assert again.returncode == 0, again.stderr
+    assert ledger_counts(out) == {sha: 1 for sha in tiny_job_sha}
+    [job] = jobs_listing(capsys, jobs)
+    assert job["state"] == "done"
+
+
+def test_a_job_left_with_only_a_complete_first_save_starts_from_it(tmp_path, capsys, tiny_stack,
+                                                                   tiny_profiles, tiny_job_sha):
+    """A job folder written before the first journal was part of its creation, killed in that
+    first save: job.json and a complete journal.json.new. Nothing was sent, so ``jobs`` lists it
+    pending and ``--resume`` starts it."""
+    jobs, out = tmp_path / "jobs", tmp_path / "sim"
+    assert first_print(tiny_stack, tiny_profiles, out, jobs, kill_after=1).returncode == \
+        -signal.SIGKILL
+    folder = only_job(jobs)
+    (folder / "journal.json").rename(folder / "journal.json.new")
+    [job] = jobs_listing(capsys, jobs)
+    assert job["state"] == "pending" and "nothing was sent yet" in job["recovery_note"]
+    resumed = cli(["print", "--resume", folder.name, "--jobs-dir", jobs, "--yes", "--json"])
+    assert resumed.returncode == 0, resumed.stderr
+    assert ledger_counts(out) == {sha: 1 for sha in tiny_job_sha}
+
+
+def test_a_job_folder_whose_journal_and_backup_are_gone_is_refused(tmp_path, capsys, tiny_stack,
+                                                                   tiny_profiles):
+    jobs, out = tmp_path / "jobs", tmp_path / "sim"
+    killed_at = 1 + 2 * (3 + PASSES)                         # tile 1 done
+    assert first_print(tiny_stack, tiny_profiles, out, jobs, kill_after=killed_at).returncode \
+        == -signal.SIGKILL
+    folder = only_job(jobs)
+    for name in ("journal.json", "journal.json.bak"):
+        (folder / name).unlink()
+    before = ledger_counts(out)
+    resumed = cli(["print", "--resume", folder.name, "--jobs-dir", jobs, "--yes"])
+    assert resumed.returncode == 2 and "damaged" in resumed.stderr, resumed.stderr
+    assert "NOT restarted" in resumed.stderr and "Traceback" not in resumed.stderr
+    assert ledger_counts(out) == before                      # not a tile printed again
+    [job] = jobs_listing(capsys, jobs)
+    assert job["state"] == "broken" and "damaged" in job["error"]
+
+
+def test_a_damaged_journal_after_a_kill_asks_about_the_tile_the_lost_save_started(
+        tmp_path, capsys, tiny_stack, tiny_profiles, tiny_job_sha):
+    """Killed right after the save that journalled tile 2 ``sending``, then the live journal is
+    damaged: the backup (one save older) has tile 2 pending. Resume must ask about tile 2, not
+    print it again silently; ``jobs`` says why."""
+    jobs, out = tmp_path / "jobs", tmp_path / "sim"
+    sending_2 = 1 + 2 * (3 + PASSES) + 1
+    assert first_print(tiny_stack, tiny_profiles, out, jobs, kill_after=sending_2).returncode \
+        == -signal.SIGKILL
+    folder = only_job(jobs)
+    assert Journal.load(folder / "journal.json").tile(2).state == "sending"
+    live = folder / "journal.json"
+    live.write_bytes(live.read_bytes()[:300])                # damaged after the kill
+    text = jobs_listing(capsys, jobs, as_json=False)
+    assert "note: the journal was recovered" in text and "tile 2 may have been started" in text
+    args = ["print", "--resume", folder.name, "--jobs-dir", jobs, "--yes", "--json"]
+    asked = cli(args)
+    assert asked.returncode == 3, asked.stderr
+    assert "tile 2" in asked.stderr and "lost save may have started" in asked.stderr
+    assert "--reprint 2" in asked.stderr
+    printed = ledger_counts(out)
+    flag = "--printed" if printed[tiny_job_sha[2]] else "--reprint"
+    resumed = cli(args + [flag, 2])
+    assert resumed.returncode == 0, resumed.stderr
+    assert ledger_counts(out) == {sha: 1 for sha in tiny_job_sha}

@@ -337,13 +337,23 @@ def test_a_held_tile_goes_back_to_pending_only_when_the_fix_is_confirmed(tmp_pat
     journal.transition(0, "held", note="ribbon out\n  what to do: replace the cyan cassette")
     journal.save(path)
     before = path.read_bytes()
-    result = resolve_on_resume(journal, path, ScriptedOperator(confirms=[False]), {})
-    assert (result.outcome, result.exit_code) == ("held", EXIT_PRINTER)
-    assert path.read_bytes() == before
-    operator = ScriptedOperator(confirms=[True])
+    for operator in (ScriptedOperator(choices=["wait"]), AutoOperator(yes=False, quiet=True)):
+        result = resolve_on_resume(journal, path, operator, {})
+        assert (result.outcome, result.exit_code) == ("held", EXIT_PRINTER)
+        assert path.read_bytes() == before and "--printed 0" in result.message
+    operator = ScriptedOperator(choices=["reprint"])             # on a terminal: asked
     assert resolve_on_resume(Journal.load(path), path, operator, {}) is None
-    assert "replace the cyan cassette" in operator.asked[0]
+    assert "replace the cyan cassette" in operator.asked[0] and "printed" in operator.asked[0]
     assert Journal.load(path).tile(0).state == "pending"
+
+
+def test_a_held_tile_the_operator_says_printed_is_kept_on_a_terminal(tmp_path):
+    journal, path = new_journal(tmp_path)
+    journal.transition(0, "held", note="no result from the RIP")
+    journal.save(path)
+    assert resolve_on_resume(journal, path, ScriptedOperator(choices=["printed"]), {}) is None
+    t = Journal.load(path).tile(0)
+    assert t.state == "done" and [p.state for p in t.passes] == ["done"] * len(INKS)
 
 
 @pytest.mark.parametrize("decisions, words", [
@@ -357,11 +367,22 @@ def test_decisions_that_do_not_apply_are_bad_input(tmp_path, decisions, words):
     assert result.exit_code == EXIT_INPUT and words in result.message
 
 
-def test_printed_is_refused_for_a_held_tile(tmp_path):
+def test_printed_is_accepted_for_a_held_tile_and_refused_for_a_failed_one(tmp_path):
+    """``--help`` offers --printed N for a held tile (a RIP verdict that came after the deadline):
+    it keeps the tile as printed; a failed tile did not print."""
     journal, path = new_journal(tmp_path)
-    journal.transition(0, "held", note="jam")
-    result = resolve_on_resume(journal, path, AutoOperator(quiet=True), {0: "printed"})
-    assert result.exit_code == EXIT_INPUT and "--reprint 0 or --skip 0" in result.message
+    journal.transition(0, "held", note="no result from the RIP after 600 s")
+    journal.transition(1, "sending")
+    journal.transition(1, "failed", note="permission denied")
+    journal.save(path)
+    result = resolve_on_resume(journal, path, AutoOperator(quiet=True), {1: "printed"})
+    assert result.exit_code == EXIT_INPUT and "--reprint 1 or --skip 1" in result.message
+    assert resolve_on_resume(journal, path, AutoOperator(quiet=True),
+                             {0: "printed", 1: "skip"}) is None
+    back = Journal.load(path)
+    assert [t.state for t in back.tiles][:2] == ["done", "skipped"]
+    assert [p.state for p in back.tile(0).passes] == ["done"] * len(INKS)
+    assert "operator on a held tile: printed" in back.tile(0).history[-1]["note"]
 
 
 # ---------------------------------------------------------------------------- faults, end to end
