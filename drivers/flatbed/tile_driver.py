@@ -6,20 +6,33 @@ layer becomes a TIFF with the white spot channel (:func:`drivers.flatbed.plan.pr
 per the profile, a job ticket. Each send has a fresh job id, ``ml-t<tile>-<first 8 hex of the
 TIFF's sha256>-<UTC time>-<4 random hex>``, which names the files and the ticket's job: a tile
 sent again (after a rejection) never collides with its earlier files in the success or error
-folders. The files are dropped atomically (:func:`drivers.hotfolder.drop.drop_job`: data first,
-ticket last), the journal records the tile ``sent``, and the driver waits for the RIP's verdict
-(:func:`drivers.hotfolder.watch.wait_for_outcome`, deadline ``hotfolder.completion_timeout_s``):
-the hot folder's outcome is the tile's. A rejection is a HOLD (``rip-rejected``: read the RIP's
-report, fix the queue or the file, resume); no verdict by the deadline is a HOLD
-(``rip-no-answer``), and files the RIP never picked up are withdrawn from the hot folder (ticket
-first), so a RIP that wakes up later cannot print a tile the resumed job sends again. ``sim://rip`` runs :class:`drivers.hotfolder.simulator.SimulatedRip` in a
-thread on a hot folder under ``out`` (query key; a temporary folder without it), configured from
-the same profiles (:func:`drivers.flatbed.rip_checks.make_validator`); the other query keys are
-the simulator's (``fault``, ``after``, ``settle_s``, ``poll_s``, ``process_s``).
+folders. The id, the hot folder and the file names (:meth:`HotFolderTileDriver.begin_send`) are
+journalled with the tile's ``sending`` save, before the drop. The files are dropped atomically
+(:func:`drivers.hotfolder.drop.drop_job`: data first, ticket last), the journal records the tile
+``sent``, and the driver waits for the RIP's verdict (:func:`drivers.hotfolder.watch.
+wait_for_outcome`, deadline ``hotfolder.completion_timeout_s``): the hot folder's outcome is the
+tile's. A rejection is a HOLD (``rip-rejected``: read the RIP's report, fix the queue or the
+file, resume); no verdict by the deadline is a HOLD (``rip-no-answer``), and files the RIP never
+picked up are withdrawn from the hot folder (ticket first), so a RIP that wakes up later cannot
+print a tile the resumed job sends again. Ctrl-C while dropping or waiting withdraws them the
+same way. :meth:`HotFolderTileDriver.settle_send` reads the journalled job back from the
+folders (:func:`drivers.hotfolder.settle.settle_job`), so that the runner settles a tile left
+``sent`` or ``held`` by itself: printed (success folder or report), rejected (error folder),
+withdrawn (nothing of it can print) or, when the folders cannot tell, the operator's call.
+
+``sim://rip`` runs :class:`drivers.hotfolder.simulator.SimulatedRip` in a thread on a hot folder
+under ``out`` (query key; a temporary folder without it), configured from the same profiles
+(:func:`drivers.flatbed.rip_checks.make_validator`); the other query keys are the simulator's
+(``fault``, ``after``, ``settle_s``, ``poll_s``, ``process_s``). The query is checked when the
+driver is made; the RIP and its folders start with the first send. With ``keep_files=False`` (dry
+runs) each tile's files are removed from the simulated RIP's success and error folders once its
+verdict is in (the report keeps the verdict).
 
 **ESC/P2** (:class:`Escp2TileDriver`, ``usb://``, ``serial:``, ``file://``, ``sim://escp2``):
 the layer is halftoned to variable-size dots (:func:`drivers.flatbed.plan.escp2_planes`),
-encoded (:func:`drivers.escp2.encoder.encode_job`) and written in chunks. The white channel's
+encoded (:func:`drivers.escp2.encoder.encode_job`) and written in chunks. ``file://PATH`` writes
+each tile to its own file, ``<stem>-t<NN><suffix>`` beside PATH (:meth:`Escp2TileDriver.
+tile_path`), so no tile overwrites another. The white channel's
 colour byte is unverified on every known machine; until the profile says
 ``white_code_verified = true`` the driver refuses real devices unless ``allow_unverified=True``
 (``multilayer print --allow-unverified-white``): a wrong byte prints white where some other ink
@@ -40,7 +53,7 @@ from pathlib import Path
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
-from drivers.jobs.tile_driver import (PreparedTile, TileOutcome, TileStatus,
+from drivers.jobs.tile_driver import (PreparedTile, SendVerdict, TileOutcome, TileStatus,
                                       check_stack_fits_tile)
 from drivers.transports.errors import PrinterFault, TransportTimeout
 
@@ -133,16 +146,24 @@ class HotFolderTileDriver(_FlatbedBase):
     ----------
     printer, tile, stack, device_uri
         A :class:`~profiles.FlatbedProfile` with a ``[hotfolder]`` table, the tile profile, the
-        stack, and ``hotfolder://PATH`` or ``sim://rip[?query]``.
+        stack, and ``hotfolder://PATH`` (an existing folder) or ``sim://rip[?query]``.
     deadline_s, poll_s : float, optional
         Override the profile's completion deadline and poll interval.
+    keep_files : bool
+        False (dry runs): on the simulated RIP, remove each tile's files from its success and
+        error folders once the verdict is in and its report is written.
+
+    Raises
+    ------
+    ValueError
+        A bad URI, a hot folder that is missing or not a folder, or a bad simulator query.
     """
 
     connection = "hotfolder"
 
     def __init__(self, printer: Any, tile: Any, stack: Any, device_uri: str, *,
                  deadline_s: float | None = None, poll_s: float | None = None,
-                 timeout_s: float | None = None, **_ignored: Any):
+                 timeout_s: float | None = None, keep_files: bool = True, **_ignored: Any):
         from drivers.hotfolder.watch import HotFolderLayout
 
         super().__init__(printer, tile, stack, device_uri)
@@ -151,50 +172,76 @@ class HotFolderTileDriver(_FlatbedBase):
         self.deadline_s = float(deadline_s if deadline_s is not None
                                 else hf["completion_timeout_s"])
         self.poll_s = float(poll_s if poll_s is not None else hf["poll_s"])
+        self.keep_files = bool(keep_files)
         self.simulator = None
-        dirs = {"success": hf["success_dir"], "error": hf["error_dir"],
-                "reports": hf["report_dir"]}
+        self._tmp: tempfile.TemporaryDirectory | None = None
+        self._dirs = {"success": hf["success_dir"], "error": hf["error_dir"],
+                      "reports": hf["report_dir"]}
         if self.device.startswith("hotfolder://"):
-            self.layout = HotFolderLayout.from_uri_path(self.device, **dirs)
+            self.layout = HotFolderLayout.from_uri_path(self.device, **self._dirs)
+            folder = self.layout.input_dir
+            if not folder.is_dir():
+                what = "is a file, not a folder" if folder.exists() else "does not exist"
+                raise ValueError(f"{self.device}: the hot folder {folder} {what}: mount the "
+                                 f"RIP's share (or create the folder) and check the path")
             self.needs_hands = True
         elif self.device.startswith("sim://rip"):
-            self.layout = self._start_simulator(dirs)
+            self.layout = self._sim_layout()
             self.needs_hands = False
         else:
             raise ValueError(f"{self.device}: a hot-folder printer needs hotfolder://PATH or "
                              f"sim://rip")
 
-    def _start_simulator(self, dirs: dict[str, str]):
+    # ------------------------------------------------------------------ the simulated RIP
+    def _sim_layout(self):
+        """Parse (and check) the ``sim://rip`` query; the RIP itself starts with the first send,
+        in ``out`` or, without it, in a temporary folder made then. None until then without
+        ``out``."""
+        from drivers.hotfolder.simulator import SimulatedRip
+        from drivers.hotfolder.watch import HotFolderLayout
+
+        query = {k: v[-1] for k, v in parse_qs(urlsplit(self.device).query,
+                                                keep_blank_values=True).items()}
+        self._sim_out = query.pop("out", "")
+        query.setdefault("ticket", self.ticket_kind)
+        query.setdefault("settle_s", "0.05")
+        query.setdefault("poll_s", "0.02")
+        self._sim_query = query
+        root = Path(self._sim_out) if self._sim_out else Path(tempfile.gettempdir())
+        SimulatedRip.from_query(HotFolderLayout.from_uri_path(root / "hotfolder", **self._dirs),
+                                {**query, "out": str(root / "printed")})   # checks the query
+        self.poll_s = min(self.poll_s, 0.02)
+        return (HotFolderLayout.from_uri_path(root / "hotfolder", **self._dirs)
+                if self._sim_out else None)
+
+    def _live_layout(self):
+        """The layout sends go to; starts the simulated RIP on first use."""
+        if self.simulator is not None or not self.device.startswith("sim://rip"):
+            return self.layout
         from drivers.hotfolder.simulator import SimulatedRip
         from drivers.hotfolder.watch import HotFolderLayout
 
         from .rip_checks import make_validator
 
-        parts = urlsplit(self.device)
-        query = {k: v[-1] for k, v in parse_qs(parts.query, keep_blank_values=True).items()}
-        out = query.pop("out", "")
-        if out:
-            root = Path(out)
+        if self._sim_out:
+            root = Path(self._sim_out)
         else:
             self._tmp = tempfile.TemporaryDirectory(prefix="multilayer-rip-")
             root = Path(self._tmp.name)
         (root / "hotfolder").mkdir(parents=True, exist_ok=True)
-        layout = HotFolderLayout.from_uri_path(root / "hotfolder", **dirs)
-        query.setdefault("ticket", self.ticket_kind)
-        query.setdefault("settle_s", "0.05")
-        query.setdefault("poll_s", "0.02")
-        query["out"] = str(root / "printed")
-        self.poll_s = min(self.poll_s, 0.02)
-        self.simulator = SimulatedRip.from_query(layout, query,
-                                                 validator=make_validator(self.printer, self.tile))
+        self.layout = HotFolderLayout.from_uri_path(root / "hotfolder", **self._dirs)
+        self.simulator = SimulatedRip.from_query(
+            self.layout, {**self._sim_query, "out": str(root / "printed")},
+            validator=make_validator(self.printer, self.tile))
         self.simulator.start()
-        return layout
+        return self.layout
 
     def close(self) -> None:
         """Stop the simulated RIP (if any)."""
         if self.simulator is not None:
             self.simulator.stop()
 
+    # ------------------------------------------------------------------ one tile
     def prepare(self, index: int) -> PreparedTile:
         """Plan layer ``index`` and encode its TIFF."""
         from .plan import print_file
@@ -210,82 +257,127 @@ class HotFolderTileDriver(_FlatbedBase):
                 f"{len(data) / 1e6:.2f} MB, coverage {100 * cov:.1f}%")
         return PreparedTile(index, data, self.inks(index), text, self.estimate_seconds(index))
 
-    def send(self, prepared: PreparedTile, progress: Progress | None = None,
-             on_status: Callable[[TileStatus], None] | None = None) -> TileOutcome:
-        """Drop the tile's files, then wait for the RIP's verdict (see the module docstring)."""
-        from drivers.hotfolder.drop import drop_job
+    def _ticket(self, prepared: PreparedTile, job_id: str, name: str, input_dir: Path):
         from drivers.hotfolder.tickets import make_ticket
+
+        return make_ticket(self.ticket_kind, job_id=job_id,
+                           name=f"layer {prepared.index} ({self.tile.id})", file_name=name,
+                           file_url=(input_dir.resolve() / name).as_uri(),
+                           width_mm=self.tile.width_mm, height_mm=self.tile.height_mm, copies=1,
+                           user=self.printer.hotfolder["user"])
+
+    def begin_send(self, prepared: PreparedTile) -> dict:
+        """The name of the coming send, for the journal: ``{"job_id", "device", "hot_folder",
+        "files" (drop order: the TIFF, then the ticket), "watch" (what the RIP moves)}``."""
+        layout = self._live_layout()
+        job_id = new_job_id(prepared.index, prepared.sha256)
+        name = f"{job_id}.tif"
+        ticket = self._ticket(prepared, job_id, name, layout.input_dir)
+        return {"job_id": job_id, "device": self.device, "hot_folder": str(layout.input_dir),
+                "files": [name] + ([ticket[0]] if ticket else []), "watch": [name]}
+
+    def _layout_of(self, device_job: dict):
+        from drivers.hotfolder.watch import HotFolderLayout
+
+        return HotFolderLayout.from_uri_path(device_job["hot_folder"], **self._dirs)
+
+    def send(self, prepared: PreparedTile, progress: Progress | None = None,
+             on_status: Callable[[TileStatus], None] | None = None, *,
+             device_job: dict | None = None) -> TileOutcome:
+        """Drop the tile's files, then wait for the RIP's verdict (see the module docstring).
+
+        ``device_job``: the send's name from :meth:`begin_send` (made here when not given).
+        Ctrl-C while dropping or waiting withdraws what the RIP has not taken, then goes on.
+        """
+        from drivers.hotfolder.drop import drop_job
+        from drivers.hotfolder.settle import withdraw
         from drivers.hotfolder.watch import wait_for_outcome
 
         started = time.monotonic()
-        job_id = new_job_id(prepared.index, prepared.sha256)
-        name = f"{job_id}.tif"
-        url = (self.layout.input_dir.resolve() / name).as_uri()
-        ticket = make_ticket(self.ticket_kind, job_id=job_id,
-                             name=f"layer {prepared.index} ({self.tile.id})", file_name=name,
-                             file_url=url, width_mm=self.tile.width_mm,
-                             height_mm=self.tile.height_mm, copies=1,
-                             user=self.printer.hotfolder["user"])
-        drop_job(self.layout, [(name, prepared.data)], ticket, device=self.device)
+        job = device_job or self.begin_send(prepared)
+        layout, job_id, names = self._layout_of(job), job["job_id"], list(job["files"])
+        ticket = self._ticket(prepared, job_id, names[0], layout.input_dir)
         total = len(prepared.data) + (len(ticket[1]) if ticket else 0)
-        if progress is not None:
-            progress(total, total)
 
         def status(text: str) -> None:
             if on_status is not None:
                 on_status(TileStatus(0, 1, False, text))
 
-        names = [name] + ([ticket[0]] if ticket else [])
         try:
-            outcome = wait_for_outcome(self.layout, job_id, [name], deadline_s=self.deadline_s,
+            drop_job(layout, [(names[0], prepared.data)], ticket, device=self.device)
+            if progress is not None:
+                progress(total, total)
+            outcome = wait_for_outcome(layout, job_id, job["watch"], deadline_s=self.deadline_s,
                                        poll_s=self.poll_s, device=self.device, on_status=status)
+        except KeyboardInterrupt:
+            withdraw(layout, names)                      # the runner settles the tile from here
+            raise
         except TransportTimeout as exc:
-            raise self._withdrawn(exc, names) from exc
+            raise self._withdrawn(exc, layout, names) from exc
         except PrinterFault as exc:
+            self._discard(layout, job)
             fault = PrinterFault(self.device, f"the RIP rejected tile {prepared.index} (job "
                                  f"{job_id}): {exc.message}",
                                  advice=exc.advice or "read the RIP's report, fix the queue or "
                                  "the file")
             fault.condition = RIP_REJECTED
             raise fault from exc
+        self._discard(layout, job)
         if on_status is not None:
             on_status(TileStatus(0, 1, True, outcome.text))
         return TileOutcome(self.device, outcome.state == "printed", total,
                            time.monotonic() - started)
 
-    def _withdrawn(self, exc: TransportTimeout, names: list[str]) -> TransportTimeout:
+    def _discard(self, layout, job: dict) -> None:
+        """Dry runs (``keep_files`` False, simulated RIP): drop the finished job's files. The
+        simulated RIP writes its report before it moves the files out of its working folder, so
+        a job it is finishing right now is first given up to 5 s to be recorded as finished."""
+        if self.keep_files or not self.device.startswith("sim://rip"):
+            return
+        from drivers.hotfolder.settle import discard_finished
+
+        if self.simulator is not None:
+            end = time.monotonic() + 5.0
+            while (job["job_id"] not in {j.job_id for j in list(self.simulator.finished)}
+                   and time.monotonic() < end):
+                time.sleep(0.005)
+        discard_finished(layout, job["job_id"], job["files"])
+
+    def settle_send(self, device_job: dict) -> SendVerdict:
+        """What the hot folder shows of an earlier send (:func:`drivers.hotfolder.settle.
+        settle_job`; files the RIP has not taken are withdrawn first)."""
+        from drivers.hotfolder.settle import settle_job
+
+        layout = self._layout_of(device_job)
+        found = settle_job(layout, device_job["job_id"], device_job["files"],
+                           device_job.get("watch"))
+        if found.state in ("printed", "rejected"):
+            self._discard(layout, device_job)
+        return SendVerdict(found.state if found.final else "unknown", found.text)
+
+    def _withdrawn(self, exc: TransportTimeout, layout, names: list[str]) -> TransportTimeout:
         """Take the job's files back out of the input folder after a timeout (ticket first, so
         the RIP cannot start the job half-withdrawn): a held tile must not print later, unseen,
-        beside the copy the resumed job sends. Returns the error to raise, saying what was done."""
-        import os
+        beside the copy the resumed job sends. Returns the error to raise, saying what was done
+        and, when every file was taken back, that nothing of the tile is left to print."""
+        from drivers.hotfolder.settle import withdraw
 
-        staging = self.layout.staging_dir
-        gone, raced = [], []
-        for name in reversed(names):                     # the ticket was dropped last
-            src = self.layout.input_dir / name
-            if not src.exists():
-                continue
-            try:
-                staging.mkdir(exist_ok=True)
-                dst = staging / f"{name}.withdrawn"
-                os.rename(src, dst)
-                dst.unlink()
-                gone.append(name)
-            except FileNotFoundError:
-                raced.append(name)                       # the RIP took it just now
-            except OSError as err:
-                raced.append(f"{name} ({err.strerror or err})")
+        gone, raced = withdraw(layout, names)
         if not gone and not raced:
             return exc
-        text = exc.message
+        text, advice = exc.message, exc.advice
         if gone:
-            text += (f"; multilayer withdrew {', '.join(reversed(gone))} from the hot folder, so "
+            text += (f"; multilayer withdrew {', '.join(gone)} from the hot folder, so "
                      f"the RIP will not print this copy later")
-        advice = exc.advice
         if raced:
             text += f"; could not withdraw {', '.join(raced)}: the RIP may have it"
             advice = ("look at the RIP's queue to see whether it prints this tile before "
                       "resuming, so that it is neither printed twice nor lost")
+        elif len(gone) == len(names):                    # the RIP never took any of it
+            advice = (f"check that the RIP is running and that this hot folder is active (not "
+                      f"paused) and polls {layout.input_dir}; nothing of this tile is left in "
+                      f"the hot folder, so nothing prints until the job is resumed, which "
+                      f"sends it again")
         return TransportTimeout(exc.device, text, advice=advice)
 
     def printed_layer(self, prepared: PreparedTile, shape: tuple[int, int]):
@@ -295,21 +387,30 @@ class HotFolderTileDriver(_FlatbedBase):
         return printed_layer_from_tiff(prepared.data, self.printer, shape)
 
     def setup_notes(self) -> list[str]:
+        from drivers.jobs.operator import format_duration
+
         p = self.printer
         notes = super().setup_notes()
-        where = ("the simulated RIP's hot folder" if self.simulator is not None
-                 else "hot folder")
-        if p.white_mode == "none":
-            notes.append(f"{where} {self.layout.input_dir}; the files carry no white channel")
+        if self.layout is None:
+            where = "the simulated RIP's hot folder (made when printing starts)"
+        elif self.device.startswith("sim://rip"):
+            where = f"the simulated RIP's hot folder {self.layout.input_dir}"
         else:
-            notes.append(f"{where} {self.layout.input_dir}; the RIP's queue must map the spot "
+            where = f"hot folder {self.layout.input_dir}"
+        if p.white_mode == "none":
+            notes.append(f"{where}; the files carry no white channel")
+        else:
+            notes.append(f"{where}; the RIP's queue must map the spot "
                          f"channel '{p.white_channel_name}' to white ink"
                          + (" (its value polarity is unverified: check the first tile)"
                             if not p.white_inverted else ""))
         ticket = {"durst": "Durst HotfolderJob XML", "printfactory": "PrintFactory Job XML",
                   "json": "JSON", "none": "no"}[self.ticket_kind]
         notes.append(f"{ticket} ticket; each tile waits for the RIP's verdict (up to "
-                     f"{self.deadline_s / 60:.0f} min)")
+                     f"{format_duration(self.deadline_s)})")
+        if not self.keep_files and self.device.startswith("sim://rip"):
+            notes.append("dry run: each tile's TIFF is removed once the RIP's verdict is in (its "
+                         "report stays; --keep-dry-run-files keeps them)")
         return notes
 
 
@@ -349,6 +450,7 @@ class Escp2TileDriver(_FlatbedBase):
         self.needs_hands = real
         self.simulator = None
         self._options: dict[str, Any] = {}
+        self._file = self._file_base() if self.device.startswith("file://") else None
         if self.simulated:
             from drivers.transports import open_transport
 
@@ -357,6 +459,31 @@ class Escp2TileDriver(_FlatbedBase):
             self.simulator = transport.simulator
             transport.close()
             self._options["simulator"] = self.simulator
+
+    def _file_base(self) -> Path:
+        """``file://PATH``: PATH, checked (ValueError for a folder or a missing folder)."""
+        text = self.device[len("file://"):]
+        path = Path(text)
+        if not text or text.endswith("/") or path.is_dir():
+            raise ValueError(f"{self.device}: give a file name, not a folder: each tile is "
+                             f"written to its own file, NAME-tNN.SUFFIX beside it")
+        if not path.parent.is_dir():
+            raise ValueError(f"{self.device}: the folder {path.parent} does not exist")
+        return path
+
+    def tile_path(self, index: int) -> Path:
+        """``file://PATH``: tile ``index``'s own file, ``<stem>-t<NN><suffix>`` beside PATH (so
+        no tile overwrites another's)."""
+        if self._file is None:
+            raise ValueError(f"{self.device}: not a file:// device")
+        return self._file.with_name(f"{self._file.stem}-t{index:02d}{self._file.suffix}")
+
+    def _uri_for(self, index: int) -> str:
+        if self.simulated:
+            return self._sim_uri()
+        if self._file is not None:
+            return f"file://{self.tile_path(index)}"
+        return self.device
 
     def _sim_uri(self) -> str:
         if "white_code" in self.device:
@@ -392,7 +519,7 @@ class Escp2TileDriver(_FlatbedBase):
         from drivers.transports import open_transport
 
         started = time.monotonic()
-        uri = self._sim_uri() if self.simulated else self.device
+        uri = self._uri_for(prepared.index)
         before = len(getattr(self.simulator, "rejected", ()))
         data, total = prepared.data, len(prepared.data)
         with open_transport(uri, timeout_s=self.timeout_s, **self._options) as t:
@@ -407,10 +534,10 @@ class Escp2TileDriver(_FlatbedBase):
                                  advice="the job bytes are bad: report it with the job folder")
             fault.condition = "job-rejected"
             raise fault
+        shown = self.device if self.simulated else uri
         if on_status is not None:
-            on_status(TileStatus(0, 1, True, f"{total} bytes taken by {self.device}"))
-        return TileOutcome(self.device, not self.device.startswith("file://"), total,
-                           time.monotonic() - started)
+            on_status(TileStatus(0, 1, True, f"{total} bytes taken by {shown}"))
+        return TileOutcome(shown, self._file is None, total, time.monotonic() - started)
 
     def decoded(self, prepared: PreparedTile):
         """What the printer decoded: the simulator's record of these bytes, or a fresh decode."""
@@ -443,6 +570,11 @@ class Escp2TileDriver(_FlatbedBase):
                          f"UNVERIFIED (profile {self.printer.id})")
         notes.append(f"ESC/P2 to {self.device}: {self.bits}-bit dots, inks "
                      f"{', '.join(self.colour_inks)}" + (" + white" if white else ""))
+        if self._file is not None:
+            last = self.n_tiles - 1
+            notes.append(f"one file per tile: {self.tile_path(0).name}"
+                         + (f" ... {self.tile_path(last).name}" if last else "")
+                         + f" in {self._file.parent}")
         return notes
 
 

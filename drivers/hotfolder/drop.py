@@ -15,8 +15,10 @@ the question moot:
    file complete or not at all, and sees the ticket only once every file it names is there.
 
 Nothing appears in ``input_dir`` until every file is staged: a failed write (disk full, share
-gone) leaves the input folder as it was, and the temp files are removed. If a rename fails, the
-data files already published are withdrawn again (when the RIP has not taken them yet).
+gone) or Ctrl-C leaves the input folder as it was, and the temp files are removed. If a rename
+fails, the data files already published are withdrawn again (when the RIP has not taken them
+yet). Either way every file of the abandoned drop leaves a tombstone in the staging folder
+(:mod:`drivers.hotfolder.settle`), the record that this job cannot print.
 
 **Refusals**, all :class:`~drivers.transports.errors.TransportError` subclasses naming the folder:
 
@@ -49,6 +51,7 @@ from drivers.transports.errors import DeviceNotFound, PermissionDenied, Transpor
 from drivers.transports.file import file_mode
 from fab.exchange.atomic import _fsync_dir
 
+from .settle import mark_withdrawn, withdraw
 from .watch import HotFolderLayout, hotfolder_device
 
 __all__ = ["drop_job", "drop_non_atomic", "JobAlreadyDropped", "check_file_name"]
@@ -213,15 +216,14 @@ def drop_job(layout: HotFolderLayout, files: Sequence[tuple[str, bytes]],
             _fsync_dir(folder)
         except OSError as exc:
             raise _os_error(device, folder, exc, "publish a file") from exc
-    except BaseException:
+    except BaseException:                      # incomplete (an error, Ctrl-C)
         for tmp, _ in staged:
             with contextlib.suppress(OSError):
                 os.unlink(tmp)
-        if len(published) < len(staged):       # incomplete: withdraw what the RIP has not taken
-            for path in published:
-                with contextlib.suppress(OSError):
-                    os.unlink(path)
-            _fsync_dir(folder)
+        withdraw(layout, [p.name for p in published])   # what the RIP has not taken
+        for name, _ in entries[len(published):]:
+            mark_withdrawn(layout, name)
+        _fsync_dir(folder)
         raise
     return published
 

@@ -31,6 +31,7 @@ optional. A report that does not parse (half written by a RIP that does not writ
 is ignored until a later poll.
 
 Public objects: :class:`HotFolderLayout`, :class:`HotFolderOutcome`, :func:`wait_for_outcome`,
+:func:`look_for_job` (one look, no waiting: :class:`JobSighting`), :func:`rejection`,
 :func:`report_path`, :func:`read_report`, :func:`write_report`, :func:`hotfolder_device`,
 :data:`REPORT_PRINTED`, :data:`REPORT_FAILED`, :data:`REJECTED_CONDITION`.
 """
@@ -47,7 +48,8 @@ from pathlib import Path
 
 from drivers.transports.errors import PrinterFault, TransportTimeout
 
-__all__ = ["HotFolderLayout", "HotFolderOutcome", "wait_for_outcome", "report_path",
+__all__ = ["HotFolderLayout", "HotFolderOutcome", "wait_for_outcome", "look_for_job",
+           "JobSighting", "rejection", "report_path",
            "read_report", "write_report", "hotfolder_device", "REPORT_PRINTED", "REPORT_FAILED",
            "REJECTED_CONDITION"]
 
@@ -302,7 +304,6 @@ def wait_for_outcome(layout: HotFolderLayout, job_id: str, file_names: Sequence[
     if not names:
         raise ValueError("wait_for_outcome needs the names of the files dropped for the job")
     device = device or hotfolder_device(layout)
-    rpath = report_path(layout, job_id)
     t0 = clock()
     last_text = None
     poll_s = max(float(poll_s), 1e-3)
@@ -316,48 +317,102 @@ def wait_for_outcome(layout: HotFolderLayout, job_id: str, file_names: Sequence[
 
     while True:
         elapsed = clock() - t0
-        report = read_report(rpath, job_id)
-        in_error = _present(layout.error_dir, names)
-        if (report is not None and report["status"] == "error") or in_error:
-            where = (layout.error_dir / in_error[0]) if in_error else rpath
-            raise _rejected(device, layout, job_id, report, in_error, where)
-        in_success = _present(layout.success_dir, names)
-        if report is not None:               # "printed"
-            where = layout.success_dir / in_success[0] if in_success else rpath
-            return HotFolderOutcome("printed", where, report, elapsed,
+        seen = look_for_job(layout, job_id, names)
+        if seen.rejected:
+            raise rejection(seen, layout, device)
+        outcome = seen.outcome(layout, elapsed)
+        if outcome is not None:
+            return outcome
+        say(seen.progress_text(layout))
+        if elapsed >= deadline_s:
+            raise _timeout(device, layout, job_id, names, elapsed, seen.reachable,
+                           seen.in_input, seen.in_working)
+        sleep(min(poll_s, deadline_s - elapsed))
+
+
+@dataclass(frozen=True)
+class JobSighting:
+    """What one look at a hot folder's folders shows of one job (:func:`look_for_job`).
+
+    ``names`` are the job's watched files; ``in_*`` those of them found in each folder;
+    ``report`` the RIP's report (None: none yet); ``reachable``: the input folder is there.
+    """
+
+    job_id: str
+    names: tuple[str, ...]
+    report: dict | None
+    reachable: bool
+    in_input: tuple[str, ...]
+    in_working: tuple[str, ...]
+    in_success: tuple[str, ...]
+    in_error: tuple[str, ...]
+
+    @property
+    def rejected(self) -> bool:
+        """The RIP said no: a report saying error, or a file in the error folder."""
+        return (self.report is not None and self.report["status"] == "error") or bool(
+            self.in_error)
+
+    @property
+    def taken(self) -> tuple[str, ...]:
+        """The files no longer in the input folder."""
+        return tuple(n for n in self.names if n not in self.in_input)
+
+    def outcome(self, layout: HotFolderLayout, elapsed: float = 0.0) -> HotFolderOutcome | None:
+        """``printed`` / ``removed`` when this look shows the job finished well, else None
+        (see the module docstring; a rejection is :attr:`rejected`)."""
+        job_id, names = self.job_id, self.names
+        rpath = report_path(layout, job_id)
+        if self.report is not None and self.report["status"] == "printed":
+            where = layout.success_dir / self.in_success[0] if self.in_success else rpath
+            return HotFolderOutcome("printed", where, self.report, elapsed,
                                     f"the RIP printed job {job_id} (report {rpath})")
-        if len(in_success) == len(names):
-            where = layout.success_dir / names[0]
-            return HotFolderOutcome("printed", where, None, elapsed,
+        if len(self.in_success) == len(names):
+            return HotFolderOutcome("printed", layout.success_dir / names[0], None, elapsed,
                                     f"the RIP printed job {job_id} ({_names(names)} in "
                                     f"{layout.success_dir})")
-        reachable = layout.input_dir.is_dir()
-        in_input = _present(layout.input_dir, names) if reachable else []
-        in_working = _present(layout.working_dir, names)
-        taken = [n for n in names if n not in in_input]
-        if (reachable and not in_input and not in_success and not in_working
-                and layout.success_dir is None and layout.error_dir is None):
+        if (self.reachable and not self.in_input and not self.in_success
+                and not self.in_working and layout.success_dir is None
+                and layout.error_dir is None):
             return HotFolderOutcome("removed", None, None, elapsed,
                                     f"the RIP took job {job_id} ({_names(names)}); this hot "
                                     f"folder shows nothing more")
-        if not reachable:
-            text = f"the hot folder {layout.input_dir} is not reachable (share unmounted?)"
-        elif not taken:
-            text = f"waiting for the RIP to pick up {_names(in_input)}"
-        elif in_input:
-            text = f"RIP took {_names(taken)}; waiting for it to pick up {_names(in_input)}"
-        elif in_success:
-            text = (f"RIP finished {_names(in_success)}; waiting for "
-                    f"{_names([n for n in names if n not in in_success])}")
-        elif in_working:
-            text = f"RIP is processing {_names(names)}"
-        else:
-            text = f"RIP took {_names(names)}; waiting for its result"
-        say(text)
-        if elapsed >= deadline_s:
-            raise _timeout(device, layout, job_id, names, elapsed, reachable, in_input,
-                           in_working)
-        sleep(min(poll_s, deadline_s - elapsed))
+        return None
+
+    def progress_text(self, layout: HotFolderLayout) -> str:
+        """One line saying where the job is ("waiting for the RIP to pick up X", ...)."""
+        names, taken = self.names, self.taken
+        if not self.reachable:
+            return f"the hot folder {layout.input_dir} is not reachable (share unmounted?)"
+        if not taken:
+            return f"waiting for the RIP to pick up {_names(self.in_input)}"
+        if self.in_input:
+            return f"RIP took {_names(taken)}; waiting for it to pick up {_names(self.in_input)}"
+        if self.in_success:
+            return (f"RIP finished {_names(self.in_success)}; waiting for "
+                    f"{_names([n for n in names if n not in self.in_success])}")
+        if self.in_working:
+            return f"RIP is processing {_names(names)}"
+        return f"RIP took {_names(names)}; waiting for its result"
+
+
+def look_for_job(layout: HotFolderLayout, job_id: str, names: Sequence[str]) -> JobSighting:
+    """One look at every folder of ``layout`` for job ``job_id`` (files ``names``), no waiting."""
+    names = tuple(str(n) for n in names)
+    reachable = layout.input_dir.is_dir()
+    return JobSighting(job_id, names, read_report(report_path(layout, job_id), job_id), reachable,
+                       tuple(_present(layout.input_dir, names)) if reachable else (),
+                       tuple(_present(layout.working_dir, names)),
+                       tuple(_present(layout.success_dir, names)),
+                       tuple(_present(layout.error_dir, names)))
+
+
+def rejection(seen: JobSighting, layout: HotFolderLayout, device: str = "") -> PrinterFault:
+    """The PrinterFault (``rip-rejected``) of a job that :attr:`JobSighting.rejected`."""
+    rpath = report_path(layout, seen.job_id)
+    where = (layout.error_dir / seen.in_error[0]) if seen.in_error else rpath
+    return _rejected(device or hotfolder_device(layout), layout, seen.job_id, seen.report,
+                     seen.in_error, where)
 
 
 def _timeout(device: str, layout: HotFolderLayout, job_id: str, names: Sequence[str],

@@ -127,3 +127,18 @@ def write_flatbed_profile(folder: Path, *, id: str = "tiny-flatbed", uri: str = 
                                         mode=mode, choke=choke, mirror=str(mirror).lower(),
                                         ticket=ticket, timeout=timeout), encoding="utf-8")
     return path
+
+
+def assert_decodes_to_the_plan(data: bytes, stack, printer, tile, k: int) -> None:
+    """ESC/P2 bytes of tile ``k``, decoded by the decoder, hold exactly the halftoned planes
+    planned for that layer (the 4 colour inks, 2-bit dots, white byte 0x40)."""
+    from drivers.escp2.decoder import decode_job
+    from drivers.flatbed.plan import escp2_planes, plan_flatbed_layer
+
+    decoded = decode_job(data, white_code=0x40)
+    plan = plan_flatbed_layer(stack.images[k], stack.pixel_pitch_mm, printer, tile, k)
+    want = escp2_planes(plan, ("cyan", "magenta", "yellow", "black"), 2)
+    assert set(decoded.planes) == set(want)
+    for ink, plane in want.items():
+        np.testing.assert_array_equal(decoded.planes[ink][:plane.shape[0], :plane.shape[1]],
+                                      plane)

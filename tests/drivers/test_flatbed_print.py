@@ -15,7 +15,8 @@ import pytest
 
 from fab.cli import main
 from fab.exchange.stack_folder import read_stack
-from flatbed_testing import blocks, tiff_facts, write_flatbed_profile
+from flatbed_testing import (assert_decodes_to_the_plan, blocks, tiff_facts,
+                             write_flatbed_profile)
 
 
 def run_print(capsys, stack, printer, tile, device, jobs, *extra):
@@ -97,6 +98,8 @@ def test_unanswered_tile_is_held_with_a_clear_message(
     visible = [p for p in (rip / "hotfolder").iterdir() if p.is_file()]
     if fault == "silent":                                         # withdrawn, ticket first
         assert visible == [] and "withdrew" in msg
+        # and the advice does not then say they are still there to be picked up
+        assert "still there" not in msg and "nothing of this tile is left" in msg
     else:
         assert len(list((rip / "hotfolder" / "working").iterdir())) == 2
 
@@ -131,8 +134,6 @@ def test_a_hot_folder_watched_by_a_separate_rip(tmp_path, capsys, tiny_stack, ti
 def test_escp2_tiles_decode_back_to_the_halftoned_planes(tmp_path, capsys, tiny_stack,
                                                          tiny_profiles):
     flatbed = write_flatbed_profile(tmp_path / "printers", dpi=360)   # ESC/P2 units: 1440 / n
-    from drivers.escp2.decoder import decode_job
-    from drivers.flatbed.plan import escp2_planes, plan_flatbed_layer
     from drivers.flatbed.tile_driver import Escp2TileDriver
     from profiles import load_printer, load_tile
 
@@ -148,13 +149,7 @@ def test_escp2_tiles_decode_back_to_the_halftoned_planes(tmp_path, capsys, tiny_
     for k in range(5):
         data = driver.prepare(k).data
         assert ledger[k]["sha256"] == __import__("hashlib").sha256(data).hexdigest()
-        decoded = decode_job(data, white_code=0x40)
-        plan = plan_flatbed_layer(stack.images[k], stack.pixel_pitch_mm, printer, tile, k)
-        want = escp2_planes(plan, ("cyan", "magenta", "yellow", "black"), 2)
-        assert set(decoded.planes) == set(want)
-        for ink, plane in want.items():
-            np.testing.assert_array_equal(decoded.planes[ink][:plane.shape[0], :plane.shape[1]],
-                                          plane)
+        assert_decodes_to_the_plan(data, stack, printer, tile, k)
 
 
 def test_escp2_refuses_a_real_device_while_white_is_unverified(tmp_path, capsys, tiny_stack,

@@ -33,7 +33,17 @@ def job_files(tag="a", n=2, size=5000):
 
 
 def staged(layout):
-    return os.listdir(layout.staging_dir) if layout.staging_dir.exists() else []
+    """Temp files left in the staging folder (tombstones of withdrawn files do not count)."""
+    names = os.listdir(layout.staging_dir) if layout.staging_dir.exists() else []
+    return [n for n in names if not n.endswith(".withdrawn")]
+
+
+def tombstones(layout):
+    """{name: size} of the tombstones an abandoned drop left (the record that it cannot print)."""
+    if not layout.staging_dir.exists():
+        return {}
+    return {n[:-len(".withdrawn")]: (layout.staging_dir / n).stat().st_size
+            for n in os.listdir(layout.staging_dir) if n.endswith(".withdrawn")}
 
 
 def test_files_appear_complete_with_exact_bytes(hot):
@@ -81,6 +91,7 @@ def test_a_failed_write_leaves_nothing_behind(hot, monkeypatch):
     assert str(hot.input_dir) in info.value.message
     assert staged(hot) == []
     assert os.listdir(hot.input_dir) == [hot.STAGING]       # nothing of the job is visible
+    assert set(tombstones(hot)) == {"a-0.tif", "a-1.tif", "a.xml"}   # and it cannot print
 
 
 def test_a_failed_ticket_rename_withdraws_the_data(hot, monkeypatch):
@@ -96,6 +107,7 @@ def test_a_failed_ticket_rename_withdraws_the_data(hot, monkeypatch):
         drop_job(hot, job_files(n=2), ("a.xml", b"<x/>"))
     assert "free space" in info.value.advice
     assert staged(hot) == [] and os.listdir(hot.input_dir) == [hot.STAGING]
+    assert tombstones(hot) == {"a-0.tif": 0, "a-1.tif": 0, "a.xml": 0}   # withdrawn, emptied
 
 
 def test_reused_job_id_is_refused(hot):
