@@ -142,3 +142,19 @@ def assert_decodes_to_the_plan(data: bytes, stack, printer, tile, k: int) -> Non
     for ink, plane in want.items():
         np.testing.assert_array_equal(decoded.planes[ink][:plane.shape[0], :plane.shape[1]],
                                       plane)
+
+
+def flatbed_rip(hot: Path, printer_path: Path, tile_path: Path, **kw):
+    """A simulated RIP on the hot folder ``hot`` (success/, error/, reports/, Durst tickets),
+    checking files against the two profiles, as a RIP on a share would; ``kw`` go to
+    :class:`~drivers.hotfolder.simulator.SimulatedRip` (``process_s``, ``out``...). Use it as a
+    context manager to run it in a thread."""
+    from drivers.flatbed.rip_checks import make_validator
+    from drivers.hotfolder.simulator import SimulatedRip
+    from drivers.hotfolder.watch import HotFolderLayout
+    from profiles import load_printer, load_tile
+
+    printer = load_printer(printer_path)
+    layout = HotFolderLayout.from_uri_path(hot, "success", "error", "reports")
+    return SimulatedRip(layout, validator=make_validator(printer, load_tile(tile_path)),
+                        ticket="durst", settle_s=0.1, poll_s=0.02, **kw)

@@ -22,7 +22,7 @@ import pytest
 
 from fab.cli import main
 from fab.exchange.stack_folder import read_stack
-from flatbed_testing import assert_decodes_to_the_plan, write_flatbed_profile
+from flatbed_testing import assert_decodes_to_the_plan, flatbed_rip, write_flatbed_profile
 
 ROOT = Path(__file__).resolve().parents[2]
 
@@ -52,18 +52,6 @@ def interrupt(proc: subprocess.Popen) -> tuple[int, str]:
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=60)
     return proc.returncode, err
-
-
-def rip_on(hot: Path, printer_path: Path, tile_path: Path, **kw):
-    from drivers.flatbed.rip_checks import make_validator
-    from drivers.hotfolder.simulator import SimulatedRip
-    from drivers.hotfolder.watch import HotFolderLayout
-    from profiles import load_printer, load_tile
-
-    printer = load_printer(printer_path)
-    layout = HotFolderLayout.from_uri_path(hot, "success", "error", "reports")
-    return SimulatedRip(layout, validator=make_validator(printer, load_tile(tile_path)),
-                        ticket="durst", settle_s=0.1, poll_s=0.02, **kw)
 
 
 def tiffs_of_tile(hot: Path, k: int) -> list[Path]:
@@ -101,7 +89,7 @@ def test_ctrl_c_while_the_rip_is_paused_withdraws_the_tile_and_resume_prints_it_
     assert code == 130, err
     assert [p for p in hot.iterdir() if p.is_file()] == []              # nothing left to pick up
     assert "withdrew" in err and "printed on resume" in err
-    rip = rip_on(hot, printer, tiny_profiles[1])
+    rip = flatbed_rip(hot, printer, tiny_profiles[1])
     with rip:
         time.sleep(0.3)                                                 # the RIP is awake
         code, summary, err = run_print(capsys, "--resume", only_job(jobs), "--jobs-dir", jobs)
@@ -114,7 +102,7 @@ def test_ctrl_c_while_the_rip_processes_is_settled_from_its_success_folder(
         tmp_path, capsys, tiny_stack, tiny_profiles, hot):
     printer = write_flatbed_profile(tmp_path / "printers", timeout=60)
     jobs = tmp_path / "jobs"
-    rip = rip_on(hot, printer, tiny_profiles[1], process_s=1.5)
+    rip = flatbed_rip(hot, printer, tiny_profiles[1], process_s=1.5)
     with rip:
         proc = start_print(tiny_stack, printer, tiny_profiles[1], f"hotfolder://{hot}", jobs)
         wait_for(lambda: list((hot / "working").glob("*.tif")), what="the RIP taking tile 0")
@@ -132,14 +120,14 @@ def test_a_tile_held_for_a_late_verdict_is_settled_done_on_resume(
         tmp_path, capsys, tiny_stack, tiny_profiles, hot):
     printer = write_flatbed_profile(tmp_path / "printers", timeout=1.0)
     jobs = tmp_path / "jobs"
-    with rip_on(hot, printer, tiny_profiles[1], process_s=2.5) as slow:
+    with flatbed_rip(hot, printer, tiny_profiles[1], process_s=2.5) as slow:
         code, summary, _ = run_print(capsys, tiny_stack, "--printer", printer, "--tile",
                                      tiny_profiles[1], "--device", f"hotfolder://{hot}",
                                      "--jobs-dir", jobs)
         assert code == 1 and summary["tiles"][0]["state"] == "held"
         assert "never reported" in summary["tiles"][0]["message"]
         assert slow.wait_finished(1, 30)                          # the verdict comes late
-    with rip_on(hot, printer, tiny_profiles[1]) as fast:
+    with flatbed_rip(hot, printer, tiny_profiles[1]) as fast:
         code, summary, err = run_print(capsys, "--resume", summary["job_id"], "--jobs-dir",
                                        jobs)
     assert code == 0, err

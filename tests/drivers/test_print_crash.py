@@ -11,7 +11,12 @@ every tile must have printed exactly once by the ledger, the journal must load c
 expected number of saves is run at once, and the search goes on if none of them completed.
 
 Also: a truncated journal is recovered from its backup (and the operator decides the tile the
-backup left interrupted), and with the backup gone too the job is refused, never restarted.
+backup left interrupted), and with the backup gone too the job is refused, never restarted; a
+kill inside the very first journal save leaves no job (``jobs`` and ``--resume`` agree); a job
+folder whose journal and backup are gone is refused as damaged; a live journal damaged after a
+kill makes resume ask about the tile the lost save started; and a hot-folder job is killed at
+every one of its saves while a RIP keeps running on the folder: the RIP's folders settle each
+tile by themselves except right after a tile's ``sending`` save, and every tile prints once.
 """
 
 from __future__ import annotations
@@ -21,6 +26,8 @@ import os
 import signal
 import subprocess
 import sys
+import time
+from collections import Counter
 from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
@@ -267,3 +274,69 @@ def test_a_damaged_journal_after_a_kill_asks_about_the_tile_the_lost_save_starte
     resumed = cli(args + [flag, 2])
     assert resumed.returncode == 0, resumed.stderr
     assert ledger_counts(out) == {sha: 1 for sha in tiny_job_sha}
+
+
+#: Journal saves of an uninterrupted hot-folder job: the new journal, then per tile sending,
+#: sent (the drop is complete), its one pass printing (the RIP's first status) and done.
+HOT_SAVES = 1 + N_TILES * 4
+
+
+def rip_ledger_counts(out: Path) -> Counter:
+    """Tiles the RIP printed, by tile index, from its own ledger (not from the journal)."""
+    from drivers.hotfolder.simulator import read_ledger
+
+    return Counter(int(line["job_id"][4:6]) for line in read_ledger(out)
+                   if line["status"] == "printed")
+
+
+def hot_trial(n: int, base: Path, stack: Path, tile: Path, printer: Path) -> dict:
+    """A hot-folder print killed after save ``n`` while a RIP keeps running on the folder; once
+    the RIP is idle, resume; an operator decides only what the folders cannot tell, from the
+    RIP's ledger."""
+    from flatbed_testing import flatbed_rip
+
+    hot, out, jobs = base / f"hot-{n:02d}" / "in", base / f"hot-{n:02d}" / "rip", \
+        base / f"hot-{n:02d}" / "jobs"
+    hot.mkdir(parents=True)
+    with flatbed_rip(hot, printer, tile, out=out) as rip:
+        first = cli(["print", stack, "--printer", printer, "--tile", tile, "--device",
+                     f"hotfolder://{hot}", "--jobs-dir", jobs, "--yes", "--json"],
+                    kill_after=n)
+        if first.returncode == 0:
+            return {"n": n, "killed": False, "out": out, "hot": hot}
+        assert first.returncode == -signal.SIGKILL, f"kill {n}: {first.stderr}"
+        end = time.monotonic() + 30
+        while [p for p in hot.iterdir() if p.is_file()] or any(hot.glob("working/*")):
+            assert time.monotonic() < end, f"kill {n}: the RIP never went idle"
+            time.sleep(0.05)                       # the RIP finishes what it was given
+        folder = only_job(jobs)
+        args = ["print", "--resume", folder.name, "--jobs-dir", jobs, "--yes", "--json"]
+        resumed = cli(args)
+        flags = []
+        if resumed.returncode == 3:                # the folders could not tell: decide
+            printed = rip_ledger_counts(out)
+            for i in Journal.load(folder / "journal.json").interrupted():
+                flags += ["--printed" if printed[i] else "--reprint", i]
+            resumed = cli(args + flags)
+        assert resumed.returncode == 0, f"kill {n}, resume {flags}: {resumed.stderr}"
+        assert rip.errors == []
+    return {"n": n, "killed": True, "out": out, "hot": hot, "flags": flags}
+
+
+def test_a_hot_folder_job_killed_at_every_save_prints_each_tile_once(tmp_path, tiny_stack,
+                                                                     tiny_profiles):
+    from flatbed_testing import write_flatbed_profile
+
+    printer = write_flatbed_profile(tmp_path / "printers", timeout=60)
+    args = (tmp_path, tiny_stack, tiny_profiles[1], printer)
+    with ThreadPoolExecutor(max_workers=2) as pool:
+        results = list(pool.map(lambda k: hot_trial(k, *args), range(1, HOT_SAVES + 2)))
+    assert [r["killed"] for r in results] == [True] * HOT_SAVES + [False]
+    for r in results:
+        assert rip_ledger_counts(r["out"]) == {k: 1 for k in range(N_TILES)}, r
+        assert [len(list((r["hot"] / "success").glob(f"ml-t{k:02d}-*.tif")))
+                for k in range(N_TILES)] == [1] * N_TILES, r
+    # the RIP's folders settled every kill but the one right after a tile's 'sending' save
+    # (nothing dropped yet, nothing anywhere): that one the operator decides
+    asked = [r["n"] for r in results if r["killed"] and r["flags"]]
+    assert asked == [2 + 4 * k for k in range(N_TILES)], asked
