@@ -177,7 +177,6 @@ class JobFolder:
         """
         root, stack_dir = Path(root), Path(stack_dir).resolve()
         digest, n_tiles = stack_digest(stack_dir), len(_layer_images(stack_dir))
-        Journal.new("check", n_tiles, inks_per_tile)     # the ink lists are fine before we start
         copies: dict[str, bytes] = {}
         for name, prof in (("printer.toml", printer_profile), ("tile.toml", tile_profile)):
             try:
@@ -202,12 +201,13 @@ class JobFolder:
                 "printer": {**printer_profile.to_manifest(), "path": str(printer_profile.path)},
                 "tile": {**tile_profile.to_manifest(), "path": str(tile_profile.path)},
                 "device": device, "dry_run": bool(dry_run), "n_tiles": n_tiles}
+            journal = Journal.new(job_id, n_tiles, inks_per_tile)   # checked before writing
             with atomic_directory(root / job_id, overwrite=False) as tmp:
                 text = json.dumps(manifest, indent=2, sort_keys=True, ensure_ascii=False)
                 (tmp / "job.json").write_text(text + "\n", encoding="utf-8")
                 for name, raw in copies.items():
                     (tmp / name).write_bytes(raw)
-                Journal.new(job_id, n_tiles, inks_per_tile).save(tmp / "journal.json")
+                journal.save(tmp / "journal.json")
         return cls(root / job_id, job_id, manifest)
 
     @classmethod

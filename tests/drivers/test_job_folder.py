@@ -330,3 +330,12 @@ def test_only_a_complete_first_save_left_in_new_is_used(tmp_path, stack, profile
         job.load_journal()
     [(_, summary)] = list_jobs(root)
     assert "damaged" in summary["error"]
+
+
+def test_create_refuses_ink_lists_that_do_not_match_the_layers(tmp_path, stack, profiles):
+    printer, tile = profiles
+    root = tmp_path / "jobs"
+    with pytest.raises(JournalError, match="2 ink lists given for 3 tiles"):
+        JobFolder.create(root, stack, printer, tile, "sim://alps", dry_run=False,
+                         inks_per_tile=[INKS] * 2)
+    assert [p.name for p in root.iterdir()] == [".create.lock"]        # no job, no temp folder
