@@ -253,8 +253,11 @@ class JobRunner:
             begin = getattr(self.driver, "begin_send", None)
             while True:
                 self._began = False
+                try:
+                    job = begin(prepared) if begin is not None else None
+                except (ValueError, OSError) as exc:
+                    return RunResult("bad-input", EXIT_INPUT, f"cannot send tile {i}: {exc}", i)
                 self.journal.transition(i, "sending", note=f"to {self.driver.device}")
-                job = begin(prepared) if begin is not None else None
                 self.journal.record_device_job(i, job)   # journalled before anything is sent
                 self.save()
                 self._pass, self._started = None, self.clock()

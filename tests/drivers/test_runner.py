@@ -454,3 +454,83 @@ def test_the_terminal_operator_reads_answers_and_stops_at_end_of_input():
     with pytest.raises(KeyboardInterrupt):
         op.confirm("More?")
     assert progress_bar(0.5, 8) == "[####    ]" and progress_bar(2.0, 4) == "[####]"
+
+
+# ---------------------------------------------------------------------------- devices with records
+class RecordingDriver(FakeDriver):
+    """A FakeDriver whose device keeps records, like a hot folder: each send has a name, and
+    ``records[job_id]`` is what the device shows of it ("printed", "withdrawn"...)."""
+
+    def __init__(self, journal_path, **kw):
+        super().__init__(**kw)
+        self.journal_path, self.records, self.sends = journal_path, {}, 0
+        self.fail_begin: Exception | None = None
+
+    def begin_send(self, prepared):
+        if self.fail_begin is not None:
+            raise self.fail_begin
+        self.sends += 1
+        return {"job_id": f"job-{prepared.index}-{self.sends}", "files": ["a.tif", "a.xml"]}
+
+    def send(self, prepared, progress=None, on_status=None, *, device_job):
+        # the name of this send is on disk before anything reaches the device
+        assert Journal.load(self.journal_path).tile(prepared.index).device_job == device_job
+        self.records[device_job["job_id"]] = "unknown"
+        return super().send(prepared, progress, on_status)
+
+    def settle_send(self, device_job):
+        from drivers.jobs.tile_driver import SendVerdict
+
+        found = self.records.get(device_job["job_id"], "unknown")
+        return SendVerdict(found, f"the device shows {device_job['job_id']} {found}")
+
+
+def test_a_send_is_named_in_the_journal_and_ctrl_c_settles_it_from_the_device(tmp_path):
+    journal, path = new_journal(tmp_path)
+    driver = RecordingDriver(path, script={1: [("sent", KeyboardInterrupt())]})
+
+    def withdraw_on_interrupt(device_job):                   # as the hot folder does
+        driver.records[device_job["job_id"]] = "withdrawn"
+        return RecordingDriver.settle_send(driver, device_job)
+    driver.settle_send = withdraw_on_interrupt
+    operator = ScriptedOperator()
+    result = JobRunner(journal, path, driver, operator).run()
+    assert (result.outcome, result.exit_code) == ("interrupted", EXIT_INTERRUPTED)
+    t = Journal.load(path).tile(1)
+    assert t.state == "pending" and t.device_job["job_id"] == "job-1-2"
+    assert "nothing of it can print" in operator.text and "job-1-2 withdrawn" in operator.text
+
+
+def test_resume_settles_sent_and_held_tiles_from_the_device_without_asking(tmp_path):
+    journal, path = new_journal(tmp_path)
+    for i, final in ((0, "sent"), (1, "held")):
+        journal.transition(i, "sending")
+        journal.record_device_job(i, {"job_id": f"job-{i}", "files": ["x.tif"]})
+        journal.transition(i, final, note="no result from the RIP")
+    journal.save(path)
+    driver = RecordingDriver(path)
+    driver.records.update({"job-0": "printed", "job-1": "printed"})
+    operator = ScriptedOperator(interactive=False)
+    assert resolve_on_resume(journal, path, operator, {}, driver=driver) is None
+    assert operator.asked == []                                # nobody was asked
+    back = Journal.load(path)
+    assert [t.state for t in back.tiles] == ["done", "done", "pending"]
+    assert "device: the device shows job-1 printed" in back.tile(1).history[-1]["note"]
+    # a flag that contradicts the records is refused, one that agrees is fine
+    (tmp_path / "b").mkdir()
+    journal2, path2 = new_journal(tmp_path / "b")
+    journal2.transition(0, "sending")
+    journal2.record_device_job(0, {"job_id": "job-0", "files": ["x.tif"]})
+    journal2.save(path2)
+    result = resolve_on_resume(journal2, path2, operator, {0: "reprint"}, driver=driver)
+    assert result.exit_code == EXIT_INPUT and "job-0 printed" in result.message
+
+
+def test_a_device_that_cannot_name_a_send_stops_before_the_journal_changes(tmp_path):
+    journal, path = new_journal(tmp_path)
+    driver = RecordingDriver(path)
+    driver.fail_begin = OSError("cannot create the simulated RIP's folder")
+    before = path.read_bytes()
+    result = JobRunner(journal, path, driver, ScriptedOperator()).run()
+    assert result.exit_code == EXIT_INPUT and "cannot create" in result.message
+    assert path.read_bytes() == before and driver.printed == []
