@@ -32,7 +32,7 @@ from drivers.alps.job import AlpsJob
 from drivers.alps.opcodes import (CASSETTE_BARCODE, LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
                                   RESOLUTION_STRAY_NUL, SELECT_CODE, Compression, Resolution,
                                   TransferMode, command_bytes)
-from drivers.alps.packbits import packbits_encode
+from drivers.alps.packbits import packbits_rows
 
 __all__ = ["encode_job", "encode_rows", "cassette_list", "transfer_mode_for", "MAX_CASSETTES",
            "MAX_PASSES", "COLOUR_PLANE_MAX_PASSES"]
@@ -136,13 +136,17 @@ def encode_rows(plane: np.ndarray) -> bytes:
         return b""
     ends = packed.shape[1] - np.argmax(nonzero[:, ::-1], axis=1)  # trim trailing zero bytes
     last = packed.shape[0] - 1                     # the image's final row: V (if it has data)
+    # every data row PackBits-encoded at once (byte for byte packbits_encode), then per row
+    # the shorter form: packed only when strictly shorter than the trimmed raw row
+    packed_rows, offsets = packbits_rows(packed[data_rows], ends[data_rows])
     out: list[bytes] = []
     mode, prev = None, -1
-    for r in data_rows.tolist():
-        raw = packed[r, :ends[r]].tobytes()
-        packed_row = packbits_encode(raw)
-        m, body = ((Compression.PACKBITS, packed_row) if len(packed_row) < len(raw)
-                   else (Compression.RAW, raw))
+    for k, r in enumerate(data_rows.tolist()):
+        a, b = int(offsets[k]), int(offsets[k + 1])
+        if b - a < ends[r]:
+            m, body = Compression.PACKBITS, packed_rows[a:b]
+        else:
+            m, body = Compression.RAW, packed[r, :ends[r]].tobytes()
         if m != mode:
             out.append(command_bytes("compression", m, 0))
             mode = m

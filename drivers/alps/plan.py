@@ -157,10 +157,11 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
         cov = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
         stack = np.where(ink[..., None], np.stack([cov[i] for i in inks], axis=-1),
                          np.float32(0))
-        dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, pitch, valid=ink)
+        dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, pitch, valid=ink,
+                                       channels_first=True)
         for k, name in enumerate(inks):
             seed = 1000 * layer_index + SELECT_CODE[name]
-            tile_planes[name] = do_halftone(dots[..., k] * mask, method, seed) & mask
+            tile_planes[name] = do_halftone(dots[k] * mask, method, seed) & mask
     else:
         tile_planes = {name: np.zeros(shape, bool) for name in inks}
     if printer.white_passes:

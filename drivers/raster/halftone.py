@@ -160,7 +160,7 @@ def _tiled_mask(shape: tuple[int, int], seed: int) -> np.ndarray:
     dy, dx = (int(v) for v in rng.integers(n, size=2))
     rows = (np.arange(shape[0]) + dy) % n
     cols = (np.arange(shape[1]) + dx) % n
-    return m[rows[:, None], cols[None, :]]
+    return np.take(np.take(m, rows, axis=0), cols, axis=1)     # = m[rows[:, None], cols]
 
 
 def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:

@@ -131,24 +131,30 @@ def resample_nearest(values: np.ndarray, pitch_mm: float, shape: tuple[int, int]
     row_dpi, col_dpi = _pitch(dpi)
     ri = np.floor(_centres(shape[0], pitch_mm, row_dpi)).astype(np.int64)
     ci = np.floor(_centres(shape[1], pitch_mm, col_dpi)).astype(np.int64)
-    out = values[np.minimum(ri, values.shape[0] - 1)][:, np.minimum(ci, values.shape[1] - 1)]
+    out = np.take(np.take(values, np.minimum(ri, values.shape[0] - 1), axis=0),
+                  np.minimum(ci, values.shape[1] - 1), axis=1)
     out[ri >= values.shape[0]] = fill
     out[:, ci >= values.shape[1]] = fill
     return out
 
 
 def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int], dpi: Dpi,
-                      valid: np.ndarray | None = None) -> np.ndarray:
+                      valid: np.ndarray | None = None,
+                      channels_first: bool = False) -> np.ndarray | list[np.ndarray]:
     """Bilinear resampling of (h, w, C) float channels (colour or ink coverage) to dots.
 
     Pixels where ``valid`` is False (no ink: their colour means nothing) first take the value of
     the nearest valid pixel, so edges are not pulled towards it. When a dot is larger than 1.5
     layer pixels the layer is box-filtered first (area average), along each axis by its own
-    pitch. ``dpi``: square dots, or (row_dpi, col_dpi). Returns (rows, cols, C) float32.
+    pitch. ``dpi``: square dots, or (row_dpi, col_dpi). Returns (rows, cols, C) float32, or
+    with ``channels_first`` a list of C (rows, cols) float32 planes (each channel resampled on
+    its own: the same values, contiguous, faster to use one channel at a time).
     """
     v = np.asarray(values, dtype=np.float32)
     if valid is not None and not valid.all():
         if not valid.any():
+            if channels_first:
+                return [np.zeros(tuple(shape), np.float32) for _ in range(v.shape[2])]
             return np.zeros(tuple(shape) + v.shape[2:], np.float32)
         idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
         v = v[idx[0], idx[1]]
@@ -157,12 +163,21 @@ def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int
     if max(ratios) > 1.5:
         size = tuple(int(round(r)) if r > 1.5 else 1 for r in ratios) + (1,) * (v.ndim - 2)
         v = ndimage.uniform_filter(v, size=size, mode="nearest")
-    out = v
+    weights = []
     for axis, n in ((0, shape[0]), (1, shape[1])):
         u = np.clip(_centres(n, pitch_mm, pitches[axis]) - 0.5, 0, v.shape[axis] - 1)
         i0 = np.floor(u).astype(np.int64)
-        i1 = np.minimum(i0 + 1, v.shape[axis] - 1)
-        f = (u - i0).astype(np.float32).reshape((-1,) + (1,) * (out.ndim - 1 - axis))
+        weights.append((i0, np.minimum(i0 + 1, v.shape[axis] - 1), (u - i0).astype(np.float32)))
+    if channels_first:
+        return [_bilinear(np.ascontiguousarray(v[..., c]), weights) for c in range(v.shape[2])]
+    return _bilinear(v, weights)
+
+
+def _bilinear(v: np.ndarray, weights) -> np.ndarray:
+    """Interpolate rows, then columns: ``near * (1 - f) + far * f`` in float32 per axis."""
+    out = v
+    for axis, (i0, i1, f) in enumerate(weights):
+        f = f.reshape((-1,) + (1,) * (out.ndim - 1 - axis))
         near, far = np.take(out, i0, axis), np.take(out, i1, axis)
         near *= 1 - f                      # in place: near * (1 - f) + far * f, float32
         far *= f

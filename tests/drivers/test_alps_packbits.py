@@ -65,3 +65,34 @@ def test_decoder_checks_expected_length():
         packbits_decode(b"\xfd\x07", expected_len=3)
     with pytest.raises(PackBitsError, match="expected 5"):
         packbits_decode(b"\x01\x01\x02", expected_len=5)
+
+
+def test_many_rows_at_once_are_byte_for_byte_the_per_row_encoding():
+    """packbits_rows (the encoder's vectorised path) against packbits_encode row by row, on the
+    adversarial rows above and on random row sets of every kind, each cut to its own length."""
+    from drivers.alps.packbits import packbits_rows
+
+    rows = [r for r in _rows() if r]
+    width = max(map(len, rows))
+    table = np.zeros((len(rows), width), np.uint8)
+    for i, r in enumerate(rows):
+        table[i, :len(r)] = np.frombuffer(r, np.uint8)
+    sets = [(table, np.array([len(r) for r in rows]))]
+    rng = np.random.default_rng(11)
+    for kind in range(40):
+        n, w = int(rng.integers(1, 30)), int(rng.integers(1, 700))
+        if kind % 4 == 0:
+            t = rng.integers(0, 256, (n, w), dtype=np.uint8)
+        elif kind % 4 == 1:
+            t = rng.integers(0, 3, (n, w), dtype=np.uint8)
+        elif kind % 4 == 2:
+            t = (rng.random((n, w)) < 0.97).astype(np.uint8) * 255      # solid with holes
+        else:
+            t = np.repeat(rng.integers(0, 4, (n, w), dtype=np.uint8), 3, axis=1)[:, :w]
+        sets.append((t, rng.integers(1, w + 1, n)))
+    for t, lengths in sets:
+        data, offsets = packbits_rows(t, lengths)
+        assert offsets[0] == 0 and offsets[-1] == len(data)
+        for i, n in enumerate(lengths):
+            assert data[offsets[i]:offsets[i + 1]] == packbits_encode(t[i, :n].tobytes())
+    assert packbits_rows(np.zeros((0, 4), np.uint8), np.zeros(0, int)) == (b"", [0])

@@ -108,3 +108,15 @@ def test_1200_dpi_marks_and_resampling_keep_their_size_in_mm():
     v = np.clip((np.arange(4) + 0.5) * 0.5 - 0.5, 0, 1)[:, None]   # dot centres in pixels, down
     u = np.clip((np.arange(12) + 0.5) * 0.25 - 0.5, 0, 2)[None, :]  # and across
     assert lin == pytest.approx(3 * v + u, abs=1e-6)             # img is the plane 3 y + x
+
+
+def test_bilinear_channels_first_is_the_same_values():
+    rng = np.random.default_rng(5)
+    v = rng.random((37, 23, 3)).astype(np.float32)
+    valid = rng.random((37, 23)) < 0.8
+    for dpi in (25.4 * 3, (25.4 * 2, 25.4 * 4), 25.4 / 2):        # up, anisotropic, box-filtered
+        inter = resample_bilinear(v, 1.0, (50, 70), dpi, valid=valid)
+        planes = resample_bilinear(v, 1.0, (50, 70), dpi, valid=valid, channels_first=True)
+        assert len(planes) == 3
+        for c in range(3):
+            assert planes[c].flags.c_contiguous and np.array_equal(planes[c], inter[..., c])
