@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 import time
 from pathlib import Path
@@ -28,6 +29,9 @@ __all__ = ["run_volume", "DEFAULT_PREVIEW_PX", "delta_e_image", "check_source", 
 DEFAULT_PREVIEW_PX = 384
 #: Views are composed at this many times the preview's resolution, then area-averaged to it.
 WORKING_FACTOR = 2
+#: Ray-march steps per voxel of the longest grid axis above which a manifest's placement is
+#: taken as damaged (a real one needs about the grid's anisotropy, rarely above 10).
+MAX_STEPS_PER_VOXEL = 100
 #: Colour difference shown as full scale in the difference image.
 DELTA_E_FULL_SCALE = 6.0
 
@@ -138,20 +142,37 @@ class _Reference:
 
         entry = stack.steps["volume"]
         self.transfer = TransferFunction.from_description(entry["transfer"])
+        if self.transfer.window is None or self.transfer.density_od_per_mm is None:
+            raise ValueError("steps.volume.transfer has no resolved window or density")
         index_to_stack = np.asarray(entry["index_to_stack"], np.float64).reshape(4, 4)
+        if not np.all(np.isfinite(index_to_stack)) or \
+                not np.allclose(index_to_stack[3], [0, 0, 0, 1]):
+            raise ValueError("steps.volume.index_to_stack is not a finite affine 4 x 4 matrix")
         self.values = volume.data
-        self.stack_to_index = np.linalg.inv(index_to_stack)
+        with np.errstate(all="ignore"):
+            self.stack_to_index = np.linalg.inv(index_to_stack)
+        if not np.all(np.isfinite(self.stack_to_index)):
+            raise ValueError("steps.volume.index_to_stack cannot be inverted")
         # Path lengths: the placed volume is rendered as a solid object in the stack whose
         # absorption per stack mm is the source's per source mm divided by the depth scale, so
         # straight-on rays see the source's own line integrals and oblique rays cross it as
         # they cross the printed stack (with depth="proportional" this is the source path).
-        self.stack_to_source = np.eye(3) / float(entry["scale_z"])
+        scale_z = float(entry["scale_z"])
+        if not (math.isfinite(scale_z) and scale_z > 0):
+            raise ValueError(f"steps.volume.scale_z is {scale_z!r}, not a finite number > 0")
+        self.stack_to_source = np.eye(3) / scale_z
         corners = np.array([[a, b, c, 1.0] for a in (-0.5, volume.shape[0] - 0.5)
                             for b in (-0.5, volume.shape[1] - 0.5)
                             for c in (-0.5, volume.shape[2] - 0.5)])
-        z = (corners @ index_to_stack.T)[:, 2]
-        self.z_range = (float(z.min()), float(z.max()))
-        self.step = float(min(np.linalg.norm(index_to_stack[:3, :3], axis=0)))
+        with np.errstate(all="ignore"):        # a damaged matrix overflows: refused below
+            z = (corners @ index_to_stack.T)[:, 2]
+            self.z_range = (float(z.min()), float(z.max()))
+            self.step = float(min(np.linalg.norm(index_to_stack[:3, :3], axis=0)))
+            depth = self.z_range[1] - self.z_range[0]
+            steps = depth / self.step if self.step > 0 else math.inf
+        # a placement of this grid marches at most a few steps per voxel along the view
+        if not (math.isfinite(depth) and steps <= MAX_STEPS_PER_VOXEL * max(volume.shape)):
+            raise ValueError("steps.volume.index_to_stack does not place this volume's grid")
         self.background = float(np.min(volume.data))
 
     def render(self, shape, pitch, theta, phi):

@@ -27,8 +27,9 @@ __all__ = ["one_line", "describe", "held_library_output", "LIBRARY_LOGGERS"]
 
 #: Loggers of the libraries that read the project's input files.
 LIBRARY_LOGGERS = ("trimesh", "PIL", "pydicom", "nibabel", "tifffile")
-#: Warnings meant for programmers, not for the person running the command: dropped.
-_DEVELOPER_WARNINGS = (DeprecationWarning, PendingDeprecationWarning)
+#: Warnings meant for programmers, not for the person running the command (Python hides them
+#: by default; a ResourceWarning may also come from collecting some unrelated object): dropped.
+_DEVELOPER_WARNINGS = (DeprecationWarning, PendingDeprecationWarning, ResourceWarning)
 
 
 def one_line(text: object) -> str:
@@ -78,7 +79,7 @@ def held_library_output(loggers: tuple[str, ...] = LIBRARY_LOGGERS) -> Iterator[
     list of str
         Filled when the block ends (also when it raises): one line per distinct message,
         ``"trimesh: failed to extract face_normals (ValueError: ...)"``, repeated ones counted.
-        Deprecation warnings are dropped.
+        Deprecation and resource warnings are dropped.
     """
     notes: list[str] = []
     held = _Held()

@@ -40,10 +40,17 @@ MAX_LAYER_PIXELS = int(Image.MAX_IMAGE_PIXELS or 89_478_485)
 PITCH_RANGE_MM = (1e-4, 100.0)
 #: Largest |z_mm| of a layer, mm.
 MAX_DEPTH_MM = 1e4
-#: Numbers a tile record may carry, with their lower bounds (inclusive).
-_TILE_NUMBERS = {"width_mm": 0.0, "height_mm": 0.0, "thickness_mm": 0.0, "margin_mm": 0.0,
-                 "film_thickness_mm": 0.0, "cost_per_tile": 0.0, "layer_spacing_mm": 0.0,
-                 "printable_width_mm": 0.0, "printable_height_mm": 0.0, "refractive_index": 1.0}
+#: Largest magnitude of a ``model_to_stack`` entry: beyond it, the stack's arithmetic overflows.
+MAX_MATRIX_ENTRY = 1e12
+#: Numbers a tile record may carry, with their bounds (inclusive; the profile loader's where it
+#: has them).
+_TILE_NUMBERS = {"width_mm": (0.0, 1e4), "height_mm": (0.0, 1e4), "thickness_mm": (0.0, 1e4),
+                 "margin_mm": (0.0, 1e4), "film_thickness_mm": (0.0, 1e4),
+                 "cost_per_tile": (0.0, 1e9), "layer_spacing_mm": (0.0, 1e4),
+                 "printable_width_mm": (0.0, 1e4), "printable_height_mm": (0.0, 1e4),
+                 "refractive_index": (1.0, 3.0)}
+#: The airlight triples and their bounds: A in [0, 1], the coefficients per mm.
+_AIRLIGHT = {"A": (0.0, 1.0), "sigma_per_mm": (0.0, 1e3), "beta_per_mm": (0.0, 1e3)}
 
 
 class ManifestError(ValueError):
@@ -118,10 +125,11 @@ def _object(value: Any, field: str) -> dict:
     return value
 
 
-def _numbers(value: Any, field: str, count: int, lo: float | None = None) -> list[float]:
+def _numbers(value: Any, field: str, count: int, lo: float | None = None,
+             hi: float | None = None) -> list[float]:
     if not isinstance(value, list) or len(value) != count:
         raise _fail(field, f"a list of {count} numbers", value)
-    return [_number(v, f"{field}[{i}]", lo) for i, v in enumerate(value)]
+    return [_number(v, f"{field}[{i}]", lo, hi) for i, v in enumerate(value)]
 
 
 def _image_name(value: Any, field: str) -> str:
@@ -139,10 +147,10 @@ def _matrix(value: Any, field: str) -> None:
     rows = value if isinstance(value, list) and len(value) == 4 else None
     if rows is not None and all(isinstance(r, list) and len(r) == 4 for r in rows):
         for i, row in enumerate(rows):
-            _numbers(row, f"{field}[{i}]", 4)
+            _numbers(row, f"{field}[{i}]", 4, -MAX_MATRIX_ENTRY, MAX_MATRIX_ENTRY)
         return
     if isinstance(value, list) and len(value) == 16:      # row-major, flattened
-        _numbers(value, field, 16)
+        _numbers(value, field, 16, -MAX_MATRIX_ENTRY, MAX_MATRIX_ENTRY)
         return
     raise _fail(field, "a 4 x 4 matrix (four rows of four numbers)", value)
 
@@ -150,17 +158,17 @@ def _matrix(value: Any, field: str) -> None:
 def _check_tile(tile: Any) -> None:
     tile = _object(tile, "tile")
     _text(tile.get("id"), "tile.id")
-    for key, lo in _TILE_NUMBERS.items():
+    for key, (lo, hi) in _TILE_NUMBERS.items():
         if key in tile:
-            _number(tile[key], f"tile.{key}", lo)
+            _number(tile[key], f"tile.{key}", lo, hi)
     if "critical_angle_deg" in tile:
         _number(tile["critical_angle_deg"], "tile.critical_angle_deg", 0.0, 90.0,
                 open_lo=True, open_hi=True, what="angle in degrees")
     if "airlight" in tile:
         air = _object(tile["airlight"], "tile.airlight")
-        for key in ("A", "sigma_per_mm", "beta_per_mm"):
+        for key, (lo, hi) in _AIRLIGHT.items():
             if key in air:
-                _numbers(air[key], f"tile.airlight.{key}", 3, lo=0.0)
+                _numbers(air[key], f"tile.airlight.{key}", 3, lo, hi)
         if "calibrated" in air and not isinstance(air["calibrated"], bool):
             raise _fail("tile.airlight.calibrated", "true or false", air["calibrated"])
 

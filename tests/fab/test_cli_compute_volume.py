@@ -320,3 +320,16 @@ def test_preview_refuses_a_source_of_another_shape_and_warns_about_other_bytes(t
     assert main(["preview", str(out), "--views", "0,0"]) == 0
     err = capsys.readouterr().err
     assert "made from a 20 x 26 x 22 one" in err and "stack only" in err
+
+
+def test_compute_on_an_image_lists_the_mesh_and_the_volume_formats(tmp_path, capsys):
+    """``compute image.png`` listed only the mesh formats."""
+    from PIL import Image
+
+    Image.new("RGB", (8, 8)).save(tmp_path / "image.png")
+    code = main(["compute", str(tmp_path / "image.png"), "--out", str(tmp_path / "s"), "--quiet"])
+    err = capsys.readouterr().err.splitlines()
+    assert code == 2 and len(err) == 1 and str(tmp_path / "image.png") in err[0]
+    for suffix in (".obj", ".stl", ".glb", ".nii.gz", ".dcm", ".tif", ".npy", ".npz"):
+        assert suffix in err[0]
+    assert "folder of DICOM or TIFF slices" in err[0] and not (tmp_path / "s").exists()

@@ -253,7 +253,8 @@ def test_a_single_2d_tiff_is_not_a_volume(tmp_path):
     """One image would fill every layer with the same picture, stretched to the stack's depth."""
     tifffile.imwrite(tmp_path / "page.tif", np.arange(20, dtype=np.uint16).reshape(4, 5),
                      photometric="minisblack")
-    assert len(tifffile.TiffFile(tmp_path / "page.tif").pages) == 1     # the file's own count
+    with tifffile.TiffFile(tmp_path / "page.tif") as tif:
+        assert len(tif.pages) == 1                                  # the file's own count
     assert_error(tmp_path / "page.tif", "one 5 x 4 image", "not a volume", "at least 2 slices")
     tifffile.imwrite(tmp_path / "ij.tif", np.zeros((1, 4, 5), np.uint8), imagej=True)
     assert_error(tmp_path / "ij.tif", "not a volume")

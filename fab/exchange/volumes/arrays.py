@@ -53,7 +53,8 @@ def _unoriented(path: Path, data: np.ndarray, spacing, info: dict, fmt: str) -> 
 def read_npy(path: Path) -> Reading:
     """Read a ``.npy`` holding a 3-D numeric array (raises VolumeLoadError)."""
     try:
-        array = np.load(path, allow_pickle=False)
+        with open(path, "rb") as fh:        # closed here even when numpy gives up half way
+            array = np.load(fh, allow_pickle=False)
     except ValueError as exc:
         raise _pickle_problem(path, exc) from exc
     except Exception as exc:
@@ -86,7 +87,7 @@ def _affine(path: Path, value: np.ndarray) -> np.ndarray:
 def read_npz(path: Path) -> Reading:
     """Read an ``.npz`` volume (see the module docstring; raises VolumeLoadError)."""
     try:
-        with np.load(path, allow_pickle=False) as archive:
+        with open(path, "rb") as fh, np.load(fh, allow_pickle=False) as archive:
             keys = list(archive.files)
             if len(keys) == 1:
                 arrays = {"data": archive[keys[0]]}

@@ -175,7 +175,9 @@ def finish(path: str | Path, reading: Reading, spacing_mm=None) -> Volume:
     if min(data.shape) == 0:
         raise fail(source, f"volume is empty (shape {data.shape})")
     data = np.ascontiguousarray(data, dtype=np.float32)
-    if not np.isfinite(np.sum(data, dtype=np.float64)):
+    with np.errstate(over="ignore", invalid="ignore"):   # inf + -inf: NaN, said below
+        total = np.sum(data, dtype=np.float64)
+    if not np.isfinite(total):
         bad = int(data.size - np.count_nonzero(np.isfinite(data)))
         raise fail(source, f"{bad} of {data.size} values are not finite (NaN or infinity); "
                            "replace them in the file (nothing is filled in silently)")
