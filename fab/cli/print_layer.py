@@ -107,11 +107,11 @@ def run(args: argparse.Namespace) -> int:
                              f"drives the ALPS thermal printers; print flatbed tiles with "
                              f"'multilayer print STACK --printer {printer.id}' (add --dry-run "
                              f"to try it on the simulated RIP)")
+        rgba, pitch, tile, label = _load_layer(args, load_tile)
         device = args.device or printer.default_uri
-        check_device(device)                           # bad addresses before any work
+        check_device(device)                           # bad addresses before planning
         if args.save_job:
             check_file_target(args.save_job, f"--save-job {args.save_job}")
-        rgba, pitch, tile, label = _load_layer(args, load_tile)
         plan = plan_layer(rgba, pitch, printer, tile, args.layer)
         data = plan.encode()
         if args.save_job:
