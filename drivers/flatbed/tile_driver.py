@@ -450,7 +450,13 @@ class Escp2TileDriver(_FlatbedBase):
         self.needs_hands = real
         self.simulator = None
         self._options: dict[str, Any] = {}
-        self._file = self._file_base() if self.device.startswith("file://") else None
+        if self.device.startswith("file://"):
+            self._file = self._file_base()
+        else:
+            from drivers.transports import check_device
+
+            self._file = None
+            check_device(self._sim_uri() if self.simulated else self.device)   # opens nothing
         if self.simulated:
             from drivers.transports import open_transport
 

@@ -157,8 +157,12 @@ ALPS_URI_PREFIXES = ("usb://", "serial:", "serial+", "file://", "sim://alps")
 
 
 def check_alps_uri(printer: Any, uri: str) -> None:
-    """ValueError unless ``uri`` is a device an ALPS thermal printer can be reached by."""
+    """ValueError unless ``uri`` is a device an ALPS thermal printer can be reached by, and a
+    well-formed one (:func:`drivers.transports.check_device`: nothing is opened)."""
     if str(uri).lower().startswith(ALPS_URI_PREFIXES):
+        from drivers.transports import check_device
+
+        check_device(str(uri))
         return
     why = ("hotfolder:// is a RIP's hot folder, for flatbed printers"
            if str(uri).lower().startswith("hotfolder:") else

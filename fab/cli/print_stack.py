@@ -300,6 +300,8 @@ def _close(driver) -> None:
 
 
 def _fail(args, code: int, message: str) -> int:
+    if code == 2:                             # bad input: one line (an error's advice joined on)
+        message = "; ".join(line.strip() for line in message.splitlines() if line.strip())
     print(f"multilayer print: {'error: ' if code == 2 else ''}{message}", file=sys.stderr)
     if args.json:
         outcome = {2: "bad-input", 3: "needs-decision"}.get(code, "stopped")

@@ -173,7 +173,8 @@ def test_escp2_to_a_file_writes_one_file_per_tile(tmp_path, capsys, tiny_stack, 
     assert "layers-t00.prn ... layers-t04.prn" in err
 
 
-@pytest.mark.parametrize("case", ["hot-file", "hot-missing", "alps-hotfolder", "file-folder"])
+@pytest.mark.parametrize("case", ["hot-file", "hot-missing", "alps-hotfolder", "file-folder",
+                                  "alps-file-missing", "alps-usb"])
 def test_a_bad_device_is_refused_before_a_job_is_created(tmp_path, capsys, tiny_stack,
                                                          tiny_profiles, case):
     flatbed = write_flatbed_profile(tmp_path / "printers")
@@ -186,6 +187,9 @@ def test_a_bad_device_is_refused_before_a_job_is_created(tmp_path, capsys, tiny_
         "alps-hotfolder": (tiny_profiles[0], f"hotfolder://{tmp_path}",
                            "hotfolder:// is a RIP's hot folder"),
         "file-folder": (flatbed, f"file://{tmp_path}", "give a file name, not a folder"),
+        "alps-file-missing": (tiny_profiles[0], f"file://{tmp_path}/nowhere/x.rgl",
+                              f"{tmp_path}/nowhere does not exist"),
+        "alps-usb": (tiny_profiles[0], "usb://zz", "bad USB address 'usb://zz'"),
     }[case]
     jobs = tmp_path / "jobs"
     code = main(["print", str(tiny_stack), "--printer", str(printer), "--tile",
