@@ -441,12 +441,9 @@ class Escp2TileDriver(_FlatbedBase):
         real = not (self.simulated or self.device.startswith("file://"))
         uses_white = printer.white_mode != "none"     # no white plane is sent otherwise
         if real and uses_white and not e["white_code_verified"] and not allow_unverified:
-            raise ValueError(
-                f"printer {printer.id}: the ESC/P2 white channel byte "
-                f"0x{self.white_code:02X} is unverified ('escp2.white_code_verified = false' in "
-                f"{printer.path}); a wrong byte prints white where another ink belongs. Capture "
-                f"the vendor RIP's output to a file and decode it to confirm the byte, or print "
-                f"to file:// or sim://escp2, or pass --allow-unverified-white to send anyway")
+            from drivers.escp2.white import unverified_white_message
+
+            raise ValueError(unverified_white_message(printer.id, self.white_code, printer.path))
         self.needs_hands = real
         self.simulator = None
         self._options: dict[str, Any] = {}
