@@ -9,13 +9,23 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["srgb_to_linear", "linear_to_srgb", "to_uint8", "from_uint8", "delta_e_2000"]
+__all__ = ["srgb_to_linear", "linear_to_srgb", "to_uint8", "from_uint8", "delta_e_2000", "srgb8_to_linear"]
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
     """sRGB-encoded values in [0, 1] to linear light in [0, 1] (any shape, float32 out)."""
     c = np.asarray(c, dtype=np.float32)
     return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+_CODES = np.arange(256, dtype=np.float64) / 255.0
+_SRGB8_LINEAR = np.where(_CODES <= 0.04045, _CODES / 12.92, ((_CODES + 0.055) / 1.055) ** 2.4).astype(np.float32)
+
+
+def srgb8_to_linear(codes: np.ndarray) -> np.ndarray:
+    """8-bit sRGB codes (uint8, any shape) to linear light, float32: a 256-entry table, the same
+    values as :func:`srgb_to_linear` of ``codes / 255``, many times faster on large images."""
+    return _SRGB8_LINEAR[np.asarray(codes, np.uint8)]
 
 
 _LUT_SIZE = 1 << 14

@@ -16,7 +16,7 @@ import numpy as np
 
 from fab.absorption import AirlightModel
 from fab.area_resample import area_resize
-from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear
+from fab.colour import from_uint8, linear_to_srgb, srgb8_to_linear
 
 __all__ = ["LookLayers", "look_layers", "tile_airlight", "tile_light_cone_rad", "printed_rgba"]
 
@@ -45,6 +45,20 @@ class LookLayers:
     @property
     def shape(self) -> tuple[int, int]:
         return int(self.alpha.shape[1]), int(self.alpha.shape[2])
+
+    def reduced(self, max_px: int | None) -> "LookLayers":
+        """The same layers area-averaged onto a grid of at most ``max_px`` (premultiplied), or
+        these layers when they already fit. An integer factor from a grid that was itself an
+        area average of the print keeps every cell an exact area average of the print."""
+        h, w = self.shape
+        gh, gw = preview_grid(h, w, max_px)
+        if (gh, gw) == (h, w):
+            return self
+        alpha = np.stack([area_resize(a, gh, gw) for a in self.alpha])
+        premult = np.stack([area_resize(c * a[..., None], gh, gw) for c, a in zip(self.colour, self.alpha)])
+        colour = np.where(alpha[..., None] > 0, premult / np.maximum(alpha, 1e-12)[..., None], 0.0)
+        return LookLayers(np.clip(colour, 0.0, 1.0).astype(np.float32), alpha.astype(np.float32),
+                          self.pitch_mm * w / gw, self.factor * w / gw)
 
 
 def preview_grid(height: int, width: int, max_px: int | None) -> tuple[int, int]:
@@ -79,7 +93,7 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None) -> LookLayer
         a = from_uint8(image[..., 3])
         if not a.any():
             continue
-        premult = srgb_to_linear(from_uint8(image[..., :3])) * a[..., None]
+        premult = srgb8_to_linear(image[..., :3]) * a[..., None]
         if (h, w) != (H, W):
             premult = area_resize(premult, h, w)
             a = area_resize(a, h, w)

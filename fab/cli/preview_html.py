@@ -16,8 +16,10 @@ __all__ = ["page_stack", "write_stack_page", "LIT_PX"]
 LIT_PX = 512
 
 
-def _surface_layers(stack, size: int):
-    """(coverage grid, RGBA images) on the page's grid: the stack's own images when they fit."""
+def _surface_layers(stack, size: int, layers=None):
+    """(coverage grid, RGBA images) on the page's grid: the stack's own images when they fit,
+    else ``layers`` (:class:`fab.appearance.stack_look.LookLayers` on that grid) or the stack
+    area-averaged onto it."""
     from fab.appearance.stack_look import LookLayers, look_layers, preview_grid
     from fab.colour import from_uint8, linear_to_srgb, to_uint8
 
@@ -25,7 +27,8 @@ def _surface_layers(stack, size: int):
         alpha = np.stack([from_uint8(im[..., 3]) for im in stack.images])
         return LookLayers(np.zeros(alpha.shape + (0,), np.float32), alpha, stack.pixel_pitch_mm, 1.0), \
             [np.asarray(im, np.uint8) for im in stack.images]
-    layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
+    if layers is None or layers.shape != preview_grid(stack.height_px, stack.width_px, size):
+        layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
     rgba = np.zeros(layers.alpha.shape + (4,), np.uint8)
     rgba[..., :3] = to_uint8(linear_to_srgb(layers.colour))
     rgba[..., 3] = to_uint8(layers.alpha)
@@ -44,12 +47,13 @@ def _volume_layers(stack, size: int):
     return out, stack.pixel_pitch_mm * stack.width_px / w
 
 
-def page_stack(stack, room=None, max_px: int | None = None, lit=None):
+def page_stack(stack, room=None, max_px: int | None = None, lit=None, layers=None):
     """The :class:`fab.webview.page.PageStack` of a stack read from its folder.
 
     ``lit`` is the stack's :class:`fab.appearance.lit.LitFraction` when the caller already has it
     (its working grid does not depend on the grid it was computed from); otherwise it is
-    computed here, with the inter-reflection fill."""
+    computed here, with the inter-reflection fill. ``layers`` are the stack's layers already on
+    the page's grid, when the caller has them."""
     from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
     from fab.appearance.stack_look import preview_grid, tile_airlight, tile_light_cone_rad
     from fab.webview.page import MAX_PAGE_PX, PageStack
@@ -65,7 +69,7 @@ def page_stack(stack, room=None, max_px: int | None = None, lit=None):
         layers, pitch = _volume_layers(stack, size)
         airlight = None
     else:
-        grid, layers = _surface_layers(stack, size)
+        grid, layers = _surface_layers(stack, size, layers)
         pitch = grid.pitch_mm
         if len(z) > 1:
             cone = tile_light_cone_rad(stack.tile, stack.theta_max_deg)
@@ -82,11 +86,11 @@ def page_stack(stack, room=None, max_px: int | None = None, lit=None):
                      light, background, title)
 
 
-def write_stack_page(stack, out: Path, mesh_in_stack=None, room=None, lit=None) -> Path:
+def write_stack_page(stack, out: Path, mesh_in_stack=None, room=None, lit=None, layers=None) -> Path:
     """Write ``out/stack.html`` atomically; returns its path."""
     from fab.exchange.atomic import atomic_write_text
     from fab.webview.page import build_page
 
     path = Path(out) / "stack.html"
-    atomic_write_text(path, build_page(page_stack(stack, room, lit=lit), mesh_in_stack))
+    atomic_write_text(path, build_page(page_stack(stack, room, lit=lit, layers=layers), mesh_in_stack))
     return path

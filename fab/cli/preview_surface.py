@@ -138,7 +138,14 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
                 background=getattr(args, "background", None) or (0.0, 0.0, 0.0))
     started = time.perf_counter()
     size = int(getattr(args, "preview_px", None) or DEFAULT_PREVIEW_PX)
-    layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
+    html = getattr(args, "html", True)
+    if html:  # decode the print once: the page's grid, then the preview's from it
+        from fab.webview.page import MAX_PAGE_PX
+
+        page_layers = look_layers(stack.images, stack.pixel_pitch_mm, max(MAX_PAGE_PX, size))
+        layers = page_layers.reduced(size)
+    else:
+        page_layers, layers = None, look_layers(stack.images, stack.pixel_pitch_mm, size)
     h, w = layers.shape
     rgba = printed_rgba(layers)
     z = np.asarray(stack.z_mm, np.float64)
@@ -148,11 +155,11 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     say(f"  layers on a {w} x {h} grid ({layers.pitch_mm * 1000:.0f} um cells), lit fraction: "
         f"{time.perf_counter() - started:.1f} s")
     out = Path(args.out) if getattr(args, "out", None) else folder / "preview"
-    if getattr(args, "html", True):
+    if html:
         from fab.cli.preview_html import write_stack_page
 
         try:
-            page = write_stack_page(stack, out, mesh, room, lit)
+            page = write_stack_page(stack, out, mesh, room, lit, page_layers)
         except OSError as exc:
             print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
             return 1

@@ -17,3 +17,12 @@ def test_transfer_functions_match_colour_science():
     levels = np.arange(256) / 255
     back = np.rint(linear_to_srgb(np.repeat(srgb_to_linear(levels), 50)) * 255)[::50]
     np.testing.assert_array_equal(back, np.arange(256))
+
+
+def test_srgb8_table_is_the_transfer_function_of_every_code():
+    import numpy as np
+
+    from fab.colour import srgb8_to_linear, srgb_to_linear
+
+    codes = np.arange(256, dtype=np.uint8).reshape(16, 16)
+    np.testing.assert_allclose(srgb8_to_linear(codes), srgb_to_linear(codes / 255.0), rtol=1e-6, atol=1e-9)

@@ -222,3 +222,20 @@ def test_bad_room_options_are_refused(tmp_path, option, value, capsys):
         main(["preview", str(folder), option, value])
     assert exc.value.code == 2
     assert option in capsys.readouterr().err
+
+
+def test_reducing_area_averaged_layers_by_two_is_averaging_the_print_by_four():
+    from fab.appearance.stack_look import look_layers
+
+    rng = np.random.default_rng(0)
+    images = [np.zeros((64, 48, 4), np.uint8) for _ in range(2)]
+    for im in images:
+        im[..., :3] = rng.integers(0, 256, im[..., :3].shape)
+        im[..., 3] = np.where(rng.random((64, 48)) > 0.5, 255, 0)
+    direct = look_layers(images, 0.1, 16)
+    twice = look_layers(images, 0.1, 32).reduced(16)
+    assert twice.shape == direct.shape == (16, 12)
+    np.testing.assert_allclose(twice.alpha, direct.alpha, atol=1e-6)
+    np.testing.assert_allclose(twice.colour * twice.alpha[..., None], direct.colour * direct.alpha[..., None],
+                               atol=1e-5)
+    assert twice.pitch_mm == pytest.approx(direct.pitch_mm) and twice.factor == pytest.approx(4.0)
