@@ -32,7 +32,7 @@ TARGET_S = 1.0
 
 def spot_layer(tile: str, resolution: int, workdir: Path):
     """The busiest layer of a 9-layer Spot stack computed for ``tile``."""
-    from fab.cli import main
+    from commands import main
 
     spot = next(p for p in SPOT if p.exists())
     out = workdir / f"spot-{tile}"

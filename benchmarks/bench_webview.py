@@ -53,8 +53,8 @@ def main(argv=None) -> int:
     p.add_argument("--repeat", type=int, default=3)
     args = p.parse_args(argv)
     chromium = shutil.which("chromium") or shutil.which("chromium-browser")
-    from fab.cli import main as cli
-    from fab.cli.preview_html import write_stack_page
+    from commands import main as cli
+    from commands.preview_html import write_stack_page
     from fab.evaluate import mesh_in_stack_coordinates
     from fab.exchange.mesh_files import load_mesh
     from fab.exchange.stack_folder import read_stack

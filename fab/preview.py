@@ -1,7 +1,7 @@
 """Preview images of a stack: renders on a background, defect overlays and the contact sheet.
 
 Pure drawing: arrays in, image arrays out (PIL is used only to draw caption text in memory). The
-command that reads a stack folder and writes the files is :mod:`fab.cli.preview`.
+command that reads a stack folder and writes the files is :mod:`commands.preview`.
 
 Public objects
 --------------

@@ -21,7 +21,8 @@ device rather than by the operator's guess. The ALPS printer keeps no such recor
 
 Public objects: :class:`TileDriver`, :class:`PreparedTile`, :class:`TileStatus`,
 :class:`TileOutcome`, :class:`SendVerdict`, :class:`AlpsTileDriver`, :func:`check_stack_fits_tile`,
-:data:`TILE_DRIVERS`, :func:`make_tile_driver`, :func:`pass_for_head`.
+:func:`pass_for_head`, :func:`printer_for_stack`; choosing the driver for a printer is
+:mod:`drivers.jobs.registry`.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from typing import Any, Protocol
 
 __all__ = ["TileDriver", "PreparedTile", "TileStatus", "TileOutcome", "SendVerdict",
            "AlpsTileDriver",
-           "check_stack_fits_tile", "TILE_DRIVERS", "make_tile_driver", "pass_for_head",
+           "check_stack_fits_tile", "pass_for_head",
            "printer_for_stack"]
 
 Progress = Callable[[int, int], None]
@@ -330,17 +331,6 @@ class AlpsTileDriver:
                 f"column 0); registration crosses at the four corners", order]
 
 
-def _flatbed(printer: Any, tile: Any, stack: Any, device_uri: str, **options) -> TileDriver:
-    from drivers.flatbed.tile_driver import make_flatbed_driver
-
-    return make_flatbed_driver(printer, tile, stack, device_uri, **options)
-
-
-#: Printer profile ``driver`` key -> TileDriver factory (class or function).
-TILE_DRIVERS: dict[str, Callable[..., TileDriver]] = {"alps-rgl": AlpsTileDriver,
-                                                      "flatbed": _flatbed}
-
-
 def printer_for_stack(printer: Any, stack: Any) -> Any:
     """The printer profile as a stack of this kind needs it.
 
@@ -360,14 +350,3 @@ def printer_for_stack(printer: Any, stack: Any) -> Any:
     if getattr(printer, "white_mode", "none") == "none":
         return printer
     return replace(printer, white_mode="none")
-
-
-def make_tile_driver(printer: Any, tile: Any, stack: Any, device_uri: str, **options) -> TileDriver:
-    """The TileDriver for ``printer.driver`` (ValueError naming the known ones, or when the
-    printer cannot print this kind of stack: :func:`printer_for_stack`)."""
-    key = getattr(printer, "driver", "alps-rgl")
-    if key not in TILE_DRIVERS:
-        raise ValueError(f"printer {printer.id}: no print-job driver for {key!r} (known: "
-                         f"{', '.join(sorted(TILE_DRIVERS))})")
-    printer = printer_for_stack(printer, stack)
-    return TILE_DRIVERS[key](printer, tile, stack, device_uri, **options)

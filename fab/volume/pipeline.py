@@ -1,7 +1,7 @@
 """A volume to L layer images: orient, classify, crop, place, forward-project, encode.
 
 Pure computation (arrays in, images out); the command line and the stack folder live in
-:mod:`fab.cli.compute_volume` and :mod:`fab.exchange.stack_folder`.
+:mod:`commands.compute_volume` and :mod:`fab.exchange.stack_folder`.
 
 1. The voxel grid is matched to the view (:func:`fab.volume.placement.grid_axes_for_view`) and
    reordered to stack order (z, y, x).

@@ -3,7 +3,7 @@
 Everything the page shows is embedded in it: the layer images (PNG data URIs), the lit fraction
 of every layer (for the look through the medium), the mesh (base64 arrays and its textures) and
 the WebGL2 viewer (``viewer.js``, inline). It makes no network request and works from disk.
-Pure: arrays in, a string out; :mod:`fab.cli.preview_html` writes the file.
+Pure: arrays in, a string out; :mod:`commands.preview_html` writes the file.
 
 The page reads its view from the URL: ``#theta=30&phi=90`` (theta inside the medium;
 ``theta_out`` for the angle outside), ``mode=look|printed``, ``mesh=1`` (the mesh beside the stack)

@@ -16,7 +16,7 @@ from types import SimpleNamespace
 import numpy as np
 import pytest
 
-from fab.cli import main
+from commands import main
 
 TILE = "borosilicate-4in"
 A = np.array([0.55, 0.60, 0.68])

@@ -121,7 +121,7 @@ def test_bad_corners_are_refused(photo):
 def test_colorchecker_command_reads_the_photo(capsys):
     import json
 
-    from fab.cli import main
+    from commands import main
 
     photo = shared("colour_checker", "wikimedia_cc0_scan", "ColorChecker.jpg")
     corners = ";".join(f"{x},{y}" for x, y in CORNERS)
@@ -152,7 +152,7 @@ def test_the_chart_is_found_in_the_photo(photo):
 def test_colorchecker_command_finds_the_chart(capsys):
     import json
 
-    from fab.cli import main
+    from commands import main
 
     photo = shared("colour_checker", "wikimedia_cc0_scan", "ColorChecker.jpg")
     assert main(["calibrate", "colorchecker", str(photo), "--json"]) == 0
@@ -228,7 +228,7 @@ def test_no_colorchecker_is_said_so(photo):
     ("43,59;83,59;83,79;43,79", "only 20 px on its shortest side"),
 ])
 def test_bad_corners_get_one_clear_line(capsys, corners, expect):
-    from fab.cli import main
+    from commands import main
 
     photo = shared("colour_checker", "wikimedia_cc0_scan", "ColorChecker.jpg")
     assert main(["calibrate", "colorchecker", str(photo), "--corners", corners]) == 2
@@ -277,7 +277,7 @@ def test_a_bayer_tiff_is_demosaiced_not_read_as_grey(tmp_path, pattern):
 def test_a_single_channel_tiff_without_a_pattern_is_refused(tmp_path, capsys):
     import tifffile
 
-    from fab.cli import main
+    from commands import main
 
     lin = np.zeros((96, 128, 3))
     lin[:, :64] = (0.8, 0.2, 0.1)

@@ -16,7 +16,7 @@ def tiny_profiles(tmp_path_factory):
 @pytest.fixture(scope="session")
 def tiny_stack(tmp_path_factory, tiny_profiles, spot_path):
     """Spot computed as 5 layers of 64 px on the 20 mm tiny tile: the 5-tile job of the tests."""
-    from fab.cli import main
+    from commands import main
 
     out = tmp_path_factory.mktemp("tiny-stack") / "spot"
     assert main(["compute", str(spot_path), "--out", str(out), "--layers", "5", "--resolution",

@@ -325,7 +325,7 @@ def test_print_layer_names_the_profile_key_for_a_link_mismatch(tmp_path, capsys,
     one's own inheriting it; a user profile is named by its path."""
     from PIL import Image
 
-    from fab.cli import main
+    from commands import main
 
     png = tmp_path / "layer.png"
     rgba = np.zeros((16, 16, 4), np.uint8)

@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from fab.cli import main
+from commands import main
 
 
 @pytest.fixture(scope="module")

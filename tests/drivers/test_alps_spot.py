@@ -36,7 +36,7 @@ class Planned:
 
 @pytest.fixture(scope="session")
 def spot(tmp_path_factory):
-    from fab.cli import main
+    from commands import main
     from fab.exchange.stack_folder import read_stack
     from profiles import load_tile
 

@@ -20,7 +20,7 @@ from pathlib import Path
 
 import pytest
 
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 from flatbed_testing import assert_decodes_to_the_plan, flatbed_rip, write_flatbed_profile
 
@@ -35,7 +35,7 @@ def run_print(capsys, *argv):
 
 def start_print(stack, printer, tile, device, jobs) -> subprocess.Popen:
     env = {**os.environ, "OMP_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    return subprocess.Popen([sys.executable, "-m", "fab", "print", str(stack), "--printer",
+    return subprocess.Popen([sys.executable, "-m", "commands", "print", str(stack), "--printer",
                              str(printer), "--tile", str(tile), "--device", device,
                              "--jobs-dir", str(jobs), "--yes", "--json"], cwd=ROOT, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 from flatbed_testing import (assert_decodes_to_the_plan, blocks, tiff_facts,
                              write_flatbed_profile)
@@ -185,7 +185,7 @@ def test_rip_sim_command_in_another_process(tmp_path, capsys, tiny_stack, tiny_p
 
     printer = write_flatbed_profile(tmp_path / "printers", ticket="json")
     hot = tmp_path / "hot"
-    proc = subprocess.Popen([sys.executable, "-c", "import sys; from fab.cli import main; "
+    proc = subprocess.Popen([sys.executable, "-c", "import sys; from commands import main; "
                              "sys.exit(main(sys.argv[1:]))", "rip-sim", str(hot), "--printer",
                              str(printer), "--tile", str(tiny_profiles[1]), "--settle-s", "0.2",
                              "--poll-s", "0.05"], stdout=subprocess.PIPE, text=True,

@@ -35,7 +35,7 @@ import pytest
 
 from drivers.jobs.journal import Journal
 from drivers.jobs.runner import KILL_ENV
-from fab.cli import main
+from commands import main
 from jobs_testing import ledger_counts
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -54,7 +54,7 @@ def cli(args, kill_after: int | None = None) -> subprocess.CompletedProcess:
     env["OMP_NUM_THREADS"] = env["OPENBLAS_NUM_THREADS"] = "1"   # two trials share two cores
     if kill_after is not None:
         env[KILL_ENV] = str(kill_after)
-    return subprocess.run([sys.executable, "-m", "fab", *map(str, args)], cwd=ROOT, env=env,
+    return subprocess.run([sys.executable, "-m", "commands", *map(str, args)], cwd=ROOT, env=env,
                           capture_output=True, text=True, timeout=120)
 
 
@@ -174,7 +174,7 @@ def dying(path, data, *, backup=True):
     os.kill(os.getpid(), signal.SIGKILL)
 
 jmod.atomic_replace_with_backup = dying
-from fab.cli import main
+from commands import main
 sys.exit(main(sys.argv[1:]))
 """
 

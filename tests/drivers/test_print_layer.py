@@ -18,7 +18,7 @@ from drivers.alps.decoder import decode_job
 from drivers.alps.plan import plan_layer
 from drivers.alps.send import send_job
 from drivers.alps.simulator import SimulatedAlps
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 from profiles import load_printer, load_tile
 

@@ -22,7 +22,7 @@ from drivers.jobs.tile_driver import AlpsTileDriver, PreparedTile, TileOutcome, 
 from drivers.transports.errors import (DeviceBusy, DeviceNotFound, Disconnected,
                                        MissingDependency, PermissionDenied, PrinterFault,
                                        ProtocolError, ShortWrite, TransportTimeout)
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 from jobs_testing import ledger_counts
 from profiles import load_printer, load_tile

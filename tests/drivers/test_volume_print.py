@@ -9,7 +9,7 @@ import pytest
 from scipy import ndimage
 
 from drivers.jobs.tile_driver import printer_for_stack
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 from flatbed_testing import blocks, tiff_facts, write_flatbed_profile
 from profiles import load_printer

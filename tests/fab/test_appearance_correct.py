@@ -190,7 +190,7 @@ def test_refinement_targets_are_what_the_judge_sees(spot_path):
 def test_compute_refine_writes_what_it_did(tmp_path, spot_path):
     import json
 
-    from fab.cli import main
+    from commands import main
 
     out = tmp_path / "spot"
     assert main(["compute", str(spot_path), "--out", str(out), "--layers", "5", "--resolution", "96",

@@ -10,7 +10,7 @@ import sys
 import numpy as np
 import pytest
 
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 
 
@@ -100,7 +100,7 @@ def test_bad_tile_profile_file_names_file_and_key(tmp_path, spot_path, capsys):
 
 
 def test_console_script_runs_as_a_module(tmp_path):
-    result = subprocess.run([sys.executable, "-m", "fab", "compute", "--help"], capture_output=True, text=True)
+    result = subprocess.run([sys.executable, "-m", "commands", "compute", "--help"], capture_output=True, text=True)
     assert result.returncode == 0 and "--layers" in result.stdout
 
 

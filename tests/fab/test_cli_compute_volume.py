@@ -11,7 +11,7 @@ import pytest
 import tifffile
 from scipy import ndimage
 
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import read_stack
 from fab.volume.encoding import rgba_to_transmittance
 from fab.volume.transfer import TransferFunction

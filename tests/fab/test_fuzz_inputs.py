@@ -39,7 +39,7 @@ import numpy as np
 import pytest
 from testdata import EXAMPLE_SPOT, MESHES, ROOT, SHARED_DATA
 
-from fab.cli import main
+from commands import main
 from fab.exchange.stack_folder import StackFormatError, read_stack
 
 SEED = 20111212

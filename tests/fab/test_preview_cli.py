@@ -1,4 +1,4 @@
-"""Tests of ``multilayer preview`` (fab.cli.preview) and the contact-sheet drawing (fab.preview)."""
+"""Tests of ``multilayer preview`` (commands.preview) and the contact-sheet drawing (fab.preview)."""
 
 from __future__ import annotations
 
@@ -10,7 +10,7 @@ import pytest
 from PIL import Image
 
 from fab import preview
-from fab.cli import preview as preview_cli
+from commands import preview as preview_cli
 from fab.exchange.stack_folder import write_stack
 from fab.stack import Stack
 
@@ -215,7 +215,7 @@ def test_large_stacks_preview_on_a_bounded_grid(tmp_path, capsys):
 @pytest.mark.parametrize("option, value", [("--background", "purple"), ("--light", "-1"),
                                            ("--preview-px", "0")])
 def test_bad_room_options_are_refused(tmp_path, option, value, capsys):
-    from fab.cli import main
+    from commands import main
 
     folder = write_stack(make_stack(), tmp_path / "stk")
     with pytest.raises(SystemExit) as exc:

@@ -59,8 +59,8 @@ def dom_root(tmp: Path, url: str) -> str:
 @pytest.fixture(scope="module")
 def spot_page(tmp_path_factory, spot_path):
     """A real stack (Spot, 9 layers, 256 px), its page with the mesh, and what the page embeds."""
-    from fab.cli import main
-    from fab.cli.preview_html import page_stack
+    from commands import main
+    from commands.preview_html import page_stack
     from fab.evaluate import mesh_in_stack_coordinates
     from fab.exchange.mesh_files import load_mesh
     from fab.exchange.stack_folder import read_stack
@@ -188,8 +188,8 @@ def test_page_makes_no_network_request(spot_page):
 
 @pytest.mark.slow
 def test_volume_page_is_backlit_like_the_python_renderer(tmp_path):
-    from fab.cli import main
-    from fab.cli.preview_html import write_stack_page
+    from commands import main
+    from commands.preview_html import write_stack_page
     from fab.colour import linear_to_srgb
     from fab.exchange.stack_folder import read_stack
     from fab.volume.render import backlit_view

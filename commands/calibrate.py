@@ -162,7 +162,7 @@ def measure_scans(folder: Path, scans: list[tuple[str, int]], layout: dict, spac
     """
     from calibration.detect import locate_chart
     from calibration.flatfield import flat_field, white_samples
-    from calibration.sample import overlay, sample_patches
+    from calibration.sample import sample_patches
     from calibration.scans import ScanError, check_scan, read_scan
 
     measurements, overlays, labels, whites = {}, {}, {}, {}

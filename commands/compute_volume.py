@@ -123,7 +123,7 @@ def _check_surface_options(args: argparse.Namespace) -> None:
 
 def _stack_for(volume, prepared, layers, options, args, theta: float, tile):
     """The ``kind = "volume"`` Stack with its manifest (docs/volumes.md lists the fields)."""
-    from fab.cli.compute import file_sha256
+    from commands.common import file_sha256
     from fab.stack import Stack
     from fab.volume.pipeline import describe
 
@@ -150,7 +150,7 @@ def _stack_for(volume, prepared, layers, options, args, theta: float, tile):
 
 def run(args: argparse.Namespace) -> int:
     """Run ``multilayer compute`` on a volume; returns the exit code."""
-    from fab.cli.compute import Progress, write_stack_folder
+    from commands.common import Progress, write_stack_folder
     from fab.exchange.volumes import VolumeLoadError, load_volume
     from fab.placement import ViewSpecError, parse_view
     from fab.volume.pipeline import VolumeOptions, compute_volume_layers, prepare_volume

@@ -2,9 +2,9 @@
 
 Surface stacks are shown as they will look through their glass, lit by the room, beside the
 printed colours and, when the source mesh is at hand, the mesh itself, with cracks, ghosts and
-colour error scored (:mod:`fab.cli.preview_surface`). Volume stacks (``kind = "volume"``) are
+colour error scored (:mod:`commands.preview_surface`). Volume stacks (``kind = "volume"``) are
 rendered backlit beside a direct volume rendering of their source
-(:mod:`fab.cli.preview_volume`). Views are straight on and oblique inside the viewing cone; the
+(:mod:`commands.preview_volume`). Views are straight on and oblique inside the viewing cone; the
 PNGs per view, ``contact_sheet.png`` and ``scores.json`` go into ``DIR/preview/`` (or
 ``--out``), every file atomically, and a table of the figures is printed.
 
@@ -15,12 +15,11 @@ arguments are wrong.
 from __future__ import annotations
 
 import argparse
-import io
 import math
 import sys
 from pathlib import Path
 
-import numpy as np
+from commands.preview_common import find_source, nan_to_none, png_bytes, u8, view_name  # noqa: F401  (re-exported)
 
 __all__ = ["add_parser", "run", "parse_views", "default_views", "view_name", "find_source",
            "png_bytes", "u8", "nan_to_none"]
@@ -61,13 +60,6 @@ def default_views(theta_max_deg: float) -> list[tuple[float, float]]:
     return views
 
 
-def view_name(theta_deg: float, phi_deg: float) -> str:
-    """File stem of a view: ``view_t30_p090`` (``view_t42.2_p090`` for fractional angles)."""
-    def part(value: float, width: int) -> str:
-        return f"{int(round(value)):0{width}d}" if float(value).is_integer() else f"{value:g}"
-    return f"view_t{part(theta_deg, 2)}_p{part(phi_deg, 3)}"
-
-
 def _positive_int(text: str) -> int:
     try:
         value = int(text)
@@ -80,7 +72,7 @@ def _positive_int(text: str) -> int:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``preview`` on an ``argparse`` sub-parser collection and return its parser."""
-    from fab.cli.preview_surface import parse_background, parse_light
+    from commands.preview_surface import parse_background, parse_light
 
     parser = subparsers.add_parser(
         "preview", help="render a stack from several directions and score it against its mesh",
@@ -112,42 +104,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     return parser
 
 
-def png_bytes(image: np.ndarray) -> bytes:
-    from PIL import Image
-    buf = io.BytesIO()
-    Image.fromarray(image).save(buf, format="PNG")
-    return buf.getvalue()
-
-
-def u8(image: np.ndarray) -> np.ndarray:
-    return np.clip(np.rint(np.asarray(image, dtype=np.float32) * 255.0), 0, 255).astype(np.uint8)
-
-
-def find_source(stack, folder: Path, explicit: str | None) -> tuple[Path | None, str | None]:
-    """(path, note): the source file (or DICOM folder) to use, or None and why not."""
-    if explicit:
-        path = Path(explicit)
-        return (path, None) if path.exists() else (None, f"--source {path}: not found")
-    name = (stack.source or {}).get("file") if isinstance(stack.source, dict) else None
-    if not name:
-        return None, "the manifest names no source file"
-    candidates = [Path(name)] if Path(name).is_absolute() else [Path.cwd() / name, folder / name]
-    for path in candidates:
-        if path.exists():
-            return path, None
-    return None, "source %s not found (looked in %s)" % (
-        name, ", ".join(str(p.parent) for p in candidates))
-
-
-def nan_to_none(value):
-    if isinstance(value, float) and not math.isfinite(value):
-        return None
-    return value
-
-
 def _volume_page(stack, out: Path) -> int:
     """Write the 3D preview of a volume stack; the exit code."""
-    from fab.cli.preview_html import write_stack_page
+    from commands.preview_html import write_stack_page
 
     try:
         page = write_stack_page(stack, out)
@@ -174,13 +133,13 @@ def run(args: argparse.Namespace) -> int:
             print(f"note: view theta {theta:g} is outside the viewing cone "
                   f"(theta_max {stack.theta_max_deg:g} deg)", file=sys.stderr)
     if stack.kind == "volume":
-        from fab.cli.preview_volume import run_volume
+        from commands.preview_volume import run_volume
 
         code = run_volume(args, stack, folder, views)
         if code == 0 and getattr(args, "html", True):
             code = _volume_page(stack, Path(args.out) if getattr(args, "out", None) else folder / "preview")
         return code
 
-    from fab.cli.preview_surface import run_surface
+    from commands.preview_surface import run_surface
 
     return run_surface(args, stack, folder, views)

@@ -210,7 +210,7 @@ def _load_new(args):
 def _driver(printer, tile, stack, device: str, args, *, dry: bool):
     """The job's TileDriver; every device check happens here, so a bad device is exit 2 before
     a job is created (or a resumed one is changed)."""
-    from drivers.jobs.tile_driver import make_tile_driver
+    from drivers.jobs.registry import make_tile_driver
 
     options = {"timeout_s": args.timeout}
     if getattr(printer, "driver", "") == "flatbed":

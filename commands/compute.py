@@ -1,6 +1,6 @@
 """``multilayer compute MODEL --out DIR``: a textured mesh or a volume to a stack folder.
 
-Volumes (DICOM, NIfTI, TIFF stacks, NumPy arrays) are handed to :mod:`fab.cli.compute_volume`.
+Volumes (DICOM, NIfTI, TIFF stacks, NumPy arrays) are handed to :mod:`commands.compute_volume`.
 For meshes (DESIGN 3, 4) it loads the mesh, places it (view direction, uniform scale to the
 tile), runs the surface pipeline layer by layer with progress on stderr, writes the stack
 folder atomically and ends with a summary. Exit codes: 0 done; 2 bad input (mesh, tile profile, arguments), nothing written.
@@ -9,19 +9,18 @@ folder atomically and ends with a summary. Exit codes: 0 done; 2 bad input (mesh
 from __future__ import annotations
 
 import argparse
-import hashlib
 import math
 import sys
 import time
 from pathlib import Path
 
 
-__all__ = ["add_parser", "run", "Progress", "file_sha256", "write_stack_folder"]
+__all__ = ["add_parser", "run"]
 
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     from fab.appearance.correct import LookCorrection
-    from fab.cli.arguments import colour_arg
+    from commands.arguments import colour_arg
     from fab.projection import PROJECTIONS, ProjectionOptions
 
     defaults = ProjectionOptions()
@@ -80,67 +79,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--bake", choices=["none", "ambient"], default="none",
                    help="bake lighting into the colour: 'ambient' multiplies by mesh ambient occlusion")
     p.add_argument("--quiet", action="store_true", help="no progress output")
-    from fab.cli import compute_volume
+    from commands.compute_volume import add_arguments
 
-    compute_volume.add_arguments(p)
+    add_arguments(p)
     p.set_defaults(func=run)
     return p
-
-
-class Progress:
-    """Progress bar and messages on stderr (``stage [####----] layer k/L  t s``)."""
-
-    def __init__(self, quiet: bool):
-        self.quiet = quiet
-        self.start = time.perf_counter()
-
-    def __call__(self, stage: str, done: int, total: int) -> None:
-        if self.quiet:
-            return
-        width = 24
-        filled = int(round(width * done / total))
-        bar = "#" * filled + "-" * (width - filled)
-        end = "\n" if done == total else ""
-        sys.stderr.write(f"\r{stage:>10} [{bar}] layer {done}/{total}  {time.perf_counter() - self.start:6.1f} s{end}")
-        sys.stderr.flush()
-
-    def say(self, text: str) -> None:
-        if not self.quiet:
-            sys.stderr.write(text + "\n")
-
-    @staticmethod
-    def warn(text: str) -> None:
-        """Warnings are shown even with --quiet."""
-        sys.stderr.write(f"warning: {text}\n")
-
-
-def file_sha256(path: Path) -> str:
-    """SHA-256 of a file, or of a folder's files (sorted by name; each name and content)."""
-    h = hashlib.sha256()
-    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
-    for file in files:
-        if path.is_dir():
-            h.update(str(file.relative_to(path)).encode() + b"\0")
-        with open(file, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-    return h.hexdigest()
-
-
-def write_stack_folder(stack, out: str) -> int:
-    """Write the stack folder; 0, or the exit code after saying why it could not be written
-    (2: ``out`` exists and is not a stack folder; 1: the write failed)."""
-    from fab.exchange.stack_folder import write_stack
-
-    try:
-        write_stack(stack, out)
-    except FileExistsError as exc:
-        print(f"multilayer compute: error: {exc}", file=sys.stderr)
-        return 2
-    except OSError as exc:
-        print(f"multilayer compute: error: cannot write {out}: {exc}", file=sys.stderr)
-        return 1
-    return 0
 
 
 def run(args: argparse.Namespace) -> int:
@@ -154,9 +97,9 @@ def run(args: argparse.Namespace) -> int:
             print(f"multilayer compute: error: {exc}", file=sys.stderr)
             return 2
     if is_volume_path(args.mesh):
-        from fab.cli import compute_volume
+        from commands.compute_volume import run as run_volume
 
-        return compute_volume.run(args)
+        return run_volume(args)
     return _run_surface(args)
 
 
@@ -185,7 +128,9 @@ def _run_surface(args: argparse.Namespace) -> int:
     from fab.stack import Stack
     from profiles import ProfileError, load_tile
 
-    from fab.cli.compute_volume import volume_options_given
+    from commands.compute_volume import volume_options_given
+
+    from commands.common import Progress, file_sha256, write_stack_folder
 
     progress = Progress(args.quiet)
     started = time.perf_counter()

@@ -31,7 +31,7 @@ DEFAULT_PREVIEW_PX = 512
 def parse_background(text: str) -> tuple[float, float, float]:
     """``black``, ``white``, ``grey``, ``R,G,B`` (0-255 sRGB) or ``#rrggbb`` -> linear RGB;
     argparse type."""
-    from fab.cli.arguments import colour_arg
+    from commands.arguments import colour_arg
 
     return colour_arg(text)
 
@@ -109,7 +109,7 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
     from fab.appearance.look import Room, render_look
     from fab.appearance.stack_look import look_layers, printed_rgba, tile_airlight, tile_light_cone_rad
-    from fab.cli.preview import find_source, nan_to_none, png_bytes, u8, view_name
+    from commands.preview_common import find_source, nan_to_none, png_bytes, u8, view_name
     from fab.colour import linear_to_srgb, srgb_to_linear
     from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
 
@@ -156,7 +156,7 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
         f"{time.perf_counter() - started:.1f} s")
     out = Path(args.out) if getattr(args, "out", None) else folder / "preview"
     if html:
-        from fab.cli.preview_html import write_stack_page
+        from commands.preview_html import write_stack_page
 
         try:
             page = write_stack_page(stack, out, mesh, room, lit, page_layers)

@@ -95,7 +95,7 @@ def check_source(stack, volume, path: Path) -> str | None:
     SourceMismatch
         The grid's shape differs from the manifest's: the rendering would not line up.
     """
-    from fab.cli.compute import file_sha256
+    from commands.common import file_sha256
 
     record = stack.source if isinstance(stack.source, dict) else {}
     made_from = record.get("file") or "its source"
@@ -115,7 +115,7 @@ def check_source(stack, volume, path: Path) -> str | None:
 def _source_volume(stack, folder: Path, explicit: str | None):
     """(Volume or None, note, mismatch warning or None); raises SourceMismatch only for a
     volume the user named (one found through the manifest is then left out, with a note)."""
-    from fab.cli.preview import find_source
+    from commands.preview_common import find_source
     from fab.exchange.volumes import VolumeLoadError, load_volume
 
     path, note = find_source(stack, folder, explicit)
@@ -211,7 +211,7 @@ def _table(rows: list[dict], with_source: bool) -> str:
 def run_volume(args: argparse.Namespace, stack, folder: Path, views) -> int:
     """The preview of a ``kind = "volume"`` stack; returns the exit code."""
     from fab import preview
-    from fab.cli.preview import nan_to_none, png_bytes, u8, view_name
+    from commands.preview_common import nan_to_none, png_bytes, u8, view_name
     from fab.colour import delta_e_2000, linear_to_srgb
     from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
     from fab.area_resample import area_resize

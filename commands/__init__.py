@@ -30,7 +30,7 @@ def join_dash_values(argv: list[str]) -> list[str]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from fab.cli import calibrate, compute, preview, print_layer, print_stack, rip_sim
+    from commands import calibrate, compute, preview, print_layer, print_stack, rip_sim
 
     parser = argparse.ArgumentParser(
         prog="multilayer",

@@ -1,0 +1,7 @@
+"""``python -m commands``: the ``multilayer`` command."""
+
+import sys
+
+from commands import main
+
+sys.exit(main())

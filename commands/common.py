@@ -1,0 +1,66 @@
+"""Helpers the ``compute`` commands share: progress on stderr, source hashes, writing the folder."""
+
+from __future__ import annotations
+
+import hashlib
+import sys
+import time
+from pathlib import Path
+
+__all__ = ["Progress", "file_sha256", "write_stack_folder"]
+
+
+class Progress:
+    """Progress bar and messages on stderr (``stage [####----] layer k/L  t s``)."""
+
+    def __init__(self, quiet: bool):
+        self.quiet = quiet
+        self.start = time.perf_counter()
+
+    def __call__(self, stage: str, done: int, total: int) -> None:
+        if self.quiet:
+            return
+        width = 24
+        filled = int(round(width * done / total))
+        bar = "#" * filled + "-" * (width - filled)
+        end = "\n" if done == total else ""
+        sys.stderr.write(f"\r{stage:>10} [{bar}] layer {done}/{total}  {time.perf_counter() - self.start:6.1f} s{end}")
+        sys.stderr.flush()
+
+    def say(self, text: str) -> None:
+        if not self.quiet:
+            sys.stderr.write(text + "\n")
+
+    @staticmethod
+    def warn(text: str) -> None:
+        """Warnings are shown even with --quiet."""
+        sys.stderr.write(f"warning: {text}\n")
+
+
+def file_sha256(path: Path) -> str:
+    """SHA-256 of a file, or of a folder's files (sorted by name; each name and content)."""
+    h = hashlib.sha256()
+    files = sorted(p for p in path.rglob("*") if p.is_file()) if path.is_dir() else [path]
+    for file in files:
+        if path.is_dir():
+            h.update(str(file.relative_to(path)).encode() + b"\0")
+        with open(file, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+    return h.hexdigest()
+
+
+def write_stack_folder(stack, out: str) -> int:
+    """Write the stack folder; 0, or the exit code after saying why it could not be written
+    (2: ``out`` exists and is not a stack folder; 1: the write failed)."""
+    from fab.exchange.stack_folder import write_stack
+
+    try:
+        write_stack(stack, out)
+    except FileExistsError as exc:
+        print(f"multilayer compute: error: {exc}", file=sys.stderr)
+        return 2
+    except OSError as exc:
+        print(f"multilayer compute: error: cannot write {out}: {exc}", file=sys.stderr)
+        return 1
+    return 0

@@ -1,5 +1,0 @@
-import sys
-
-from fab.cli import main
-
-sys.exit(main())
