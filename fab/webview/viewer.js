@@ -555,7 +555,10 @@
       if (s > 1e-6) view.phi = Math.atan2(y, x) / deg;
       clampView(); writeHash(); render();
     }
-    canvas.addEventListener("pointerdown", (e) => { last = [e.clientX, e.clientY]; canvas.setPointerCapture(e.pointerId); });
+    canvas.addEventListener("pointerdown", (e) => {
+      last = [e.clientX, e.clientY];
+      try { canvas.setPointerCapture(e.pointerId); } catch (err) { /* a synthetic pointer */ }
+    });
     canvas.addEventListener("pointermove", (e) => {
       if (!last) return;
       orbit(e.clientX - last[0], e.clientY - last[1]); last = [e.clientX, e.clientY];
@@ -569,6 +572,22 @@
     window.addEventListener("hashchange", () => { readHash(); render(); });
   }
 
+  // #selftest=drag:DX,DY drags the canvas by (DX, DY) px with real pointer events, through the
+  // same listeners a mouse or a finger uses, and records the view it ends at (for tests).
+  function selfTest() {
+    const h = new URLSearchParams(location.hash.replace(/^#/, ""));
+    const m = /^drag:(-?\d+(?:\.\d+)?),(-?\d+(?:\.\d+)?)$/.exec(h.get("selftest") || "");
+    if (!m) return;
+    const r = canvas.getBoundingClientRect();
+    const x0 = r.left + r.width / 2, y0 = r.top + r.height / 2, dx = parseFloat(m[1]), dy = parseFloat(m[2]);
+    const at = (type, x, y) => canvas.dispatchEvent(new PointerEvent(type, { clientX: x, clientY: y,
+                                                                         pointerId: 7, bubbles: true }));
+    at("pointerdown", x0, y0);
+    for (let i = 1; i <= 10; i++) at("pointermove", x0 + dx * i / 10, y0 + dy * i / 10);
+    at("pointerup", x0 + dx, y0 + dy);
+    root.dataset.view = `${view.thetaIn.toFixed(3)},${view.phi.toFixed(3)},${thetaOut().toFixed(3)}`;
+  }
+
   readHash();
   setup();
   window.addEventListener("load", () => {
@@ -578,6 +597,7 @@
       gl.readPixels(0, 0, 1, 1, gl.RGBA, gl.UNSIGNED_BYTE, new Uint8Array(4));   // wait for the pixels
       state.ready = true;
       root.dataset.ms = performance.now().toFixed(0);   // from navigation start to the first view
+      selfTest();
       root.dataset.state = state.errors.length ? "error" : "ready";
     } catch (e) { fail(e.message || e); root.dataset.state = "error"; }
   });

@@ -11,6 +11,7 @@ no Chromium is found.
 from __future__ import annotations
 
 import http.server
+import math
 import os
 import shutil
 import subprocess
@@ -207,3 +208,27 @@ def test_volume_page_is_backlit_like_the_python_renderer(tmp_path):
         absorbs = ref.min(axis=2) < 0.98
         assert absorbs.sum() > 500
         assert _mean_de(shot, ref, np.ones((h, w), bool)) < 2.0
+
+
+@pytest.mark.slow
+def test_dragging_turns_the_stack_within_its_viewing_cone(spot_page):
+    """Pointer events on the canvas (as a mouse or a finger sends them) turn the view; a drag far
+    past the edge of the cone stops at it; the outside angle follows Snell's law."""
+    import re
+
+    tmp, page, ps, _ = spot_page
+    n = ps.tile["refractive_index"]
+    seen = {}
+    for drag in ("-150,0", "0,120", "-5000,0"):
+        root = dom_root(tmp, page.resolve().as_uri() + f"#theta=0&phi=0&selftest=drag:{drag}")
+        match = re.search(r'data-view="([-\d.]+),([-\d.]+),([-\d.]+)"', root)
+        assert match, root
+        seen[drag] = tuple(float(v) for v in match.groups())
+    theta, phi, out = seen["-150,0"]
+    assert 5.0 < theta <= ps.theta_max_deg and abs(phi) < 1e-6  # dragging left looks from +x
+    assert math.sin(math.radians(out)) == pytest.approx(n * math.sin(math.radians(theta)), abs=1e-3)
+    assert seen["0,120"][1] == pytest.approx(270.0)  # dragging down looks from -y (above)
+    far = seen["-5000,0"]
+    assert far[0] == pytest.approx(min(ps.theta_max_deg, math.degrees(math.asin(math.sin(math.radians(85)) / n))),
+                                   abs=0.05)
+    assert far[0] > theta
