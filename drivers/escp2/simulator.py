@@ -54,7 +54,8 @@ from pathlib import Path
 import numpy as np
 
 from drivers.alps.simulator import LEDGER_NAME, read_ledger
-from drivers.sim_support import append_jsonl, parse_faults, write_png_atomic
+from drivers.sim_support import (append_jsonl, parse_faults, query_options, switch,
+                                  whole_number, write_png_atomic)
 
 from .decoder import DecodedEscp2, Escp2DecodeError, colour_names, decode_job, next_token
 from .opcodes import command_bytes
@@ -253,25 +254,17 @@ class SimulatedEscp2:
     def from_query(cls, model: str, query: Mapping[str, str]) -> "SimulatedEscp2":
         """Build from ``sim://`` query keys: ``fault``, ``after``, ``white_code`` (``0x40`` or
         ``64``), ``out``, ``render`` (0/1)."""
-        q = dict(query)
-        kw: dict = {}
-        if "fault" in q:
-            kw["fault"] = q.pop("fault")
-        if "after" in q:
-            kw["after"] = int(q.pop("after"))
-        if "white_code" in q:
-            text = q.pop("white_code").strip()
+        def byte(text: str) -> int:
             try:
-                kw["white_code"] = int(text, 0)
+                value = int(text.strip(), 0)
             except ValueError:
-                raise ValueError(f"white_code {text!r}: expected a byte like 0x40 or 64") from None
-        if "out" in q:
-            kw["out"] = q.pop("out")
-        if "render" in q:
-            kw["render"] = q.pop("render").lower() not in ("0", "false", "no", "off")
-        if q:
-            raise ValueError(f"unknown simulator option(s) {sorted(q)}: use fault, after, "
-                             f"white_code, out, render")
+                value = -1
+            if not 0 <= value <= 255:
+                raise ValueError("a byte like 0x40 or 64")
+            return value
+
+        kw = query_options(query, {"fault": str, "after": whole_number(0), "white_code": byte,
+                                   "out": str, "render": switch})
         return cls(model or "escp2", **kw)
 
     # ------------------------------------------------------------------ operator actions

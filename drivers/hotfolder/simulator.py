@@ -71,7 +71,8 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.sim_support import append_jsonl, parse_faults, read_jsonl, write_png_atomic
+from drivers.sim_support import (append_jsonl, parse_faults, query_options, read_jsonl,
+                                  seconds, whole_number, write_png_atomic)
 
 
 from .tickets import (TICKET_SUFFIX, TICKETS, TicketError, TicketInfo, check_job_id,
@@ -89,7 +90,6 @@ SLOW_S = 2.0
 REJECT_REASON = "rejected by the simulated RIP (fault=reject)"
 #: Problems that mean "the file was not complete" (lower case prefixes).
 TRUNCATION_PREFIXES = ("truncated", "incomplete", "cannot read", "cannot parse")
-_QUERY_KEYS = ("fault", "after", "settle_s", "poll_s", "process_s", "ticket", "out")
 
 
 @dataclass
@@ -242,22 +242,11 @@ class SimulatedRip:
                    validator: Validator | None = None) -> "SimulatedRip":
         """Build from URI query keys (strings): ``fault`` (comma-separated), ``after``,
         ``settle_s``, ``poll_s``, ``process_s``, ``ticket``, ``out``."""
-        q = dict(query)
-        kw: dict = {}
-        for key, conv in (("after", int), ("settle_s", float), ("poll_s", float),
-                          ("process_s", float), ("ticket", str), ("out", str)):
-            if key in q:
-                text = q.pop(key)
-                try:
-                    kw[key] = conv(text)
-                except ValueError:
-                    raise ValueError(f"simulated RIP option {key}={text!r} is not a "
-                                     f"{conv.__name__}") from None
-        if "fault" in q:
-            kw["faults"] = q.pop("fault")
-        if q:
-            raise ValueError(f"unknown simulated RIP option(s) {sorted(q)}: use "
-                             f"{', '.join(_QUERY_KEYS)}")
+        kw = query_options(query, {"after": whole_number(0), "settle_s": seconds, "poll_s": seconds,
+                                   "process_s": seconds, "ticket": str, "out": str, "fault": str},
+                           what="simulated RIP")
+        if "fault" in kw:
+            kw["faults"] = kw.pop("fault")
         return cls(layout, validator=validator, **kw)
 
     # ------------------------------------------------------------------ polling

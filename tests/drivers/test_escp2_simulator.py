@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import time
 
 import numpy as np
@@ -194,3 +195,14 @@ def test_sim_uri_options_are_checked():
     with pytest.raises(ValueError, match="unknown simulated model"):
         open_transport("sim://escp3")
     assert type(open_transport("sim://alps-md5500?render=0").simulator).__name__ == "SimulatedAlps"
+
+
+@pytest.mark.parametrize("query, named", [({"after": "x"}, "after='x'"), ({"after": "-1"}, "after='-1'"),
+                                          ({"render": "maybe"}, "render='maybe'"),
+                                          ({"white_code": "0x1ff"}, "white_code='0x1ff'"),
+                                          ({"colour": "1"}, "unknown simulator option")])
+def test_simulator_values_are_checked_and_the_parameter_named(query, named):
+    from drivers.escp2.simulator import SimulatedEscp2
+
+    with pytest.raises(ValueError, match=re.escape(named)):
+        SimulatedEscp2.from_query("escp2", query)

@@ -260,3 +260,16 @@ def test_an_unsafe_ticket_job_id_falls_back_to_the_ticket_stem(hot):
     drop_job(hot, [("safe.tif", b"x")], ("safe.xml", tk))
     assert r.poll_once() == ["safe"]
     assert names(hot.report_dir) == ["safe.json"]
+
+
+@pytest.mark.parametrize("query, named", [({"after": "x"}, "after='x'"), ({"poll_s": "inf"}, "poll_s='inf'"),
+                                          ({"settle_s": "-1"}, "settle_s='-1'"),
+                                          ({"speed": "1"}, "unknown simulated RIP option")])
+def test_rip_values_are_checked_and_the_parameter_named(tmp_path, query, named):
+    import re
+
+    from drivers.hotfolder.simulator import SimulatedRip
+    from drivers.hotfolder.watch import HotFolderLayout
+
+    with pytest.raises(ValueError, match=re.escape(named)):
+        SimulatedRip.from_query(HotFolderLayout.from_uri_path(tmp_path), query)
