@@ -15,6 +15,6 @@ fi
 .venv/bin/multilayer compute examples/emri/emri_small.dcm --layers 10 --tile acrylic-100mm \
   --resolution 512 --out out/emri
 .venv/bin/multilayer preview out/emri --views "0,0;30,0;30,90"
-echo "Layer images: out/spot/layer_*.png; views and contact sheet: out/spot/preview/"
+echo "Layer images: out/spot/layer_*.png; views and contact sheet: out/spot/preview/; 3D preview: open out/spot/preview/stack.html in a browser"
 echo "Dry-run print (simulated ALPS MD-5500): out/jobs/*/dry-run/ (tile_NN.png, assembled_*.png, assembled_sheet.png)"
 echo "Volume stack: out/emri/layer_*.png (transmittance); backlit views beside the volume rendering: out/emri/preview/"
