@@ -28,7 +28,8 @@ from fab.absorption import AirlightModel
 from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
 from fab.appearance.look import Room
 from fab.appearance.refine import RefineOptions
-from fab.appearance.score import MeshView, ViewLook, mesh_views, score_looks
+from fab.appearance.refine import ViewTarget
+from fab.appearance.score import ViewLook, mesh_views, score_looks
 from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
 from fab.exchange.mesh_files import load_mesh
 from fab.pipeline import SurfaceOptions, correct_layers, place_surface
@@ -65,7 +66,7 @@ class Case:
     alpha: np.ndarray
     albedo: np.ndarray
     lit: np.ndarray
-    meshes: list[MeshView]
+    meshes: list[ViewTarget]
     model: AirlightModel
     cone_rad: float
     floor: list[ViewLook]

@@ -17,22 +17,19 @@ LIT_PX = 512
 
 
 def _surface_layers(stack, size: int, layers=None):
-    """(coverage grid, RGBA images) on the page's grid: the stack's own images when they fit,
-    else ``layers`` (:class:`fab.appearance.stack_look.LookLayers` on that grid) or the stack
-    area-averaged onto it."""
-    from fab.appearance.stack_look import LookLayers, look_layers, preview_grid
-    from fab.colour import from_uint8, linear_to_srgb, to_uint8
+    """(coverage (L, h, w), cell pitch mm, RGBA images) on the page's grid: the stack's own images
+    when they fit, else ``layers`` (:class:`fab.appearance.stack_look.LookLayers` on that grid)
+    or the stack area-averaged onto it."""
+    from fab.appearance.stack_look import look_layers, preview_grid, printed_rgba
+    from fab.colour import from_uint8, to_uint8
 
-    if preview_grid(stack.height_px, stack.width_px, size) == (stack.height_px, stack.width_px):
+    grid = preview_grid(stack.height_px, stack.width_px, size)
+    if grid == (stack.height_px, stack.width_px):
         alpha = np.stack([from_uint8(im[..., 3]) for im in stack.images])
-        return LookLayers(np.zeros(alpha.shape + (0,), np.float32), alpha, stack.pixel_pitch_mm, 1.0), \
-            [np.asarray(im, np.uint8) for im in stack.images]
-    if layers is None or layers.shape != preview_grid(stack.height_px, stack.width_px, size):
+        return alpha, stack.pixel_pitch_mm, [np.asarray(im, np.uint8) for im in stack.images]
+    if layers is None or layers.shape != grid:
         layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
-    rgba = np.zeros(layers.alpha.shape + (4,), np.uint8)
-    rgba[..., :3] = to_uint8(linear_to_srgb(layers.colour))
-    rgba[..., 3] = to_uint8(layers.alpha)
-    return layers, list(rgba)
+    return layers.alpha, layers.pitch_mm, list(to_uint8(printed_rgba(layers)))
 
 
 def _volume_layers(stack, size: int):
@@ -69,13 +66,12 @@ def page_stack(stack, room=None, max_px: int | None = None, lit=None, layers=Non
         layers, pitch = _volume_layers(stack, size)
         airlight = None
     else:
-        grid, layers = _surface_layers(stack, size, layers)
-        pitch = grid.pitch_mm
+        alpha, pitch, layers = _surface_layers(stack, size, layers)
         if len(z) > 1:
             cone = tile_light_cone_rad(stack.tile, stack.theta_max_deg)
             fraction = lit if lit is not None else \
-                lit_fraction(grid.alpha, z, pitch, cone).with_fill(INTER_REFLECTION_FILL)
-            lh, lw = preview_grid(grid.shape[0], grid.shape[1], LIT_PX)
+                lit_fraction(alpha, z, pitch, cone).with_fill(INTER_REFLECTION_FILL)
+            lh, lw = preview_grid(alpha.shape[1], alpha.shape[2], LIT_PX)
             lit = fraction.resampled(lh, lw)
     tile = stack.tile if isinstance(stack.tile, dict) else {}
     light = (1.0, 1.0, 1.0) if room is None else tuple(float(v) for v in room.light)

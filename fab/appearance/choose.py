@@ -24,7 +24,7 @@ from fab.appearance.correct import LookCorrection, correct_for_look
 from fab.appearance.judge import look_errors
 from fab.appearance.lit import LitFraction  # noqa: F401  (type of ``lit``)
 from fab.appearance.look import render_look
-from fab.area_resample import area_resize
+from fab.appearance.stack_look import LookLayers
 from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
 
 __all__ = ["Candidate", "choose_compression", "DEFAULT_SHADOW_LEVELS", "reference_candidates",
@@ -62,20 +62,6 @@ def reference_candidates(n_layers: int) -> tuple[float, ...]:
     return tuple(sorted({min(float(r), deepest) for r in (2.0, 3.0, 5.0, deepest)}))
 
 
-def _coarse(albedo: np.ndarray, alpha: np.ndarray, size: int) -> tuple[np.ndarray, np.ndarray, float]:
-    """(albedo, alpha, factor) area-averaged onto a grid of at most ``size`` px (premultiplied)."""
-    L, H, W = alpha.shape
-    f = max(1.0, max(H, W) / float(size))
-    h, w = max(1, int(round(H / f))), max(1, int(round(W / f)))
-    if (h, w) == (H, W):
-        return np.asarray(albedo, np.float32), np.asarray(alpha, np.float32), 1.0
-    a = np.stack([area_resize(alpha[k], h, w) for k in range(L)])
-    premult = np.stack([area_resize(albedo[k] * alpha[k][..., None], h, w) for k in range(L)])
-    colour = premult / np.maximum(a, 1e-12)[..., None]
-    colour[a <= 0] = 0.0
-    return np.clip(colour, 0.0, 1.0).astype(np.float32), a.astype(np.float32), W / w
-
-
 def choose_compression(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm, pitch_mm: float,
                        model: AirlightModel | None, base: LookCorrection,
                        shadow_levels=DEFAULT_SHADOW_LEVELS, references=None,
@@ -107,9 +93,10 @@ def choose_compression(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
         Every candidate, in the order tried (the grid, then the neighbours of its best).
     """
     z = np.asarray(z_mm, np.float64)
-    colour, a, factor = _coarse(albedo, alpha, grid_px)
+    grid = LookLayers(np.asarray(albedo, np.float32), np.asarray(alpha, np.float32), float(pitch_mm),
+                      1.0).reduced(grid_px)
+    colour, a, pitch = grid.colour, grid.alpha, grid.pitch_mm
     L, h, w = a.shape
-    pitch = float(pitch_mm) * factor
     coarse_lit = None if lit is None else lit.on_grid(h, w)
     lit_img = coarse_lit.resampled() if coarse_lit is not None else np.ones_like(a)
     levels = tuple(shadow_levels) if base.shadows else (base.shadow_level,)

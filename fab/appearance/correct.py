@@ -26,7 +26,6 @@ meshes of ``docs/quality.md``.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -34,6 +33,7 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.appearance.gamut import map_into_box
 from fab.appearance.lit import LitFraction
+from fab.appearance.look import medium_terms
 
 __all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look", "print_for_look"]
 
@@ -79,19 +79,11 @@ class LookCorrection:
         return asdict(self)
 
 
-def _medium(model: AirlightModel | None, depth_mm: float, theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
-    if model is None:
-        return np.ones(3), np.zeros(3)
-    path = float(depth_mm) / math.cos(math.radians(theta_deg))
-    return (np.exp(-np.asarray(model.sigma_per_mm, np.float64) * path),
-            np.asarray(model.A, np.float64) * (1.0 - np.exp(-np.asarray(model.beta_per_mm, np.float64) * path)))
-
-
 def layer_box(lit: np.ndarray, depth_mm: float, model: AirlightModel | None,
               theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """(lo, reach): printing K on a pixel with lit fraction ``lit`` at ``depth_mm`` looks like
     ``lo + K * reach``; lo (3,), reach (..., 3)."""
-    transmit, air = _medium(model, depth_mm, theta_deg)
+    transmit, air = medium_terms(model, depth_mm, theta_deg)
     return air, np.asarray(lit, np.float64)[..., None] * transmit
 
 
@@ -99,7 +91,7 @@ def target_look(albedo: np.ndarray, spacing_mm: float, model: AirlightModel | No
                 params: LookCorrection) -> np.ndarray:
     """The look every layer is aimed at: ``a_ref + g * albedo`` (linear RGB, same shape)."""
     medium = model if params.medium else None
-    transmit, air = _medium(medium, params.reference_layers * float(spacing_mm), params.design_theta_deg)
+    transmit, air = medium_terms(medium, params.reference_layers * float(spacing_mm), params.design_theta_deg)
     level = params.shadow_level if params.shadows else 1.0
     return (air + level * transmit * np.asarray(albedo, np.float64)).astype(np.float32)
 

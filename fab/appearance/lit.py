@@ -141,17 +141,6 @@ def _slice(src: np.ndarray, oy: float, ox: float, h: int, w: int) -> np.ndarray:
     return src[iy:iy + h, ix:ix + w]
 
 
-def _sample(src: np.ndarray, oy: float, ox: float, h: int, w: int) -> np.ndarray:
-    """``src`` sampled bilinearly at rows ``i + oy`` and columns ``j + ox``, i < h, j < w."""
-    iy, ix = int(math.floor(oy)), int(math.floor(ox))
-    fy, fx = np.float32(oy - iy), np.float32(ox - ix)
-    rows = src[iy:iy + h, ix:ix + w + 1] * (np.float32(1.0) - fy)
-    rows += src[iy + 1:iy + h + 1, ix:ix + w + 1] * fy
-    out = rows[:, :w] * (np.float32(1.0) - fx)
-    out += rows[:, 1:] * fx
-    return out
-
-
 def working_grid(height: int, width: int, spacing_px: float,
                  px_per_spacing: float = DEFAULT_PX_PER_SPACING) -> tuple[int, int]:
     """(h, w) cells of the working grid over an (H, W) print grid: about ``px_per_spacing``
@@ -162,7 +151,7 @@ def working_grid(height: int, width: int, spacing_px: float,
 
 def lit_fraction(alpha: np.ndarray, z_mm, pitch_mm: float, cone_rad: float,
                  directions: int = DEFAULT_DIRECTIONS, px_per_spacing: float = DEFAULT_PX_PER_SPACING,
-                 progress: Progress | None = None, interpolation: str = "nearest") -> LitFraction:
+                 progress: Progress | None = None) -> LitFraction:
     """Cosine-weighted fraction of the room light inside the critical cone that reaches each
     layer past every layer in front of it (DESIGN 4.8).
 
@@ -220,20 +209,19 @@ def lit_fraction(alpha: np.ndarray, z_mm, pitch_mm: float, cone_rad: float,
         clear[k] = t
     total = np.zeros((L, hh, ww), np.float32)
     first = occluders[0]
-    take = _slice if interpolation == "nearest" else _sample
     for n in range(offsets.shape[0]):
         through = None  # C on the sheared grid (hh + 2 reach, ww + 2 reach); None while all clear
         for k in range(first + 1, L):
             j = k - 1
             if j in clear:
                 sy, sx = shift[j, n, 1], shift[j, n, 0]
-                t = take(clear[j], pad + sy, pad + sx, hh + 2 * reach, ww + 2 * reach)
+                t = _slice(clear[j], pad + sy, pad + sx, hh + 2 * reach, ww + 2 * reach)
                 if through is None:
                     through = t.copy()
                 else:
                     through *= t
             sy, sx = shift[k, n, 1], shift[k, n, 0]
-            total[k] += take(through, reach - sy, reach - sx, hh, ww)
+            total[k] += _slice(through, reach - sy, reach - sx, hh, ww)
         if progress is not None and (n + 1) % 32 == 0:
             progress("lit fraction", n + 1, offsets.shape[0])
     lit[first + 1:, r0:r1, c0:c1] = total[first + 1:] / np.float32(offsets.shape[0])

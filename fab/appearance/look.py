@@ -57,9 +57,13 @@ class Room:
         object.__setattr__(self, "background", _rgb(self.background, "background"))
 
 
-def medium_terms(model: AirlightModel, depth_mm: float, theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
+def medium_terms(model: AirlightModel | None, depth_mm: float,
+                 theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """(transmittance, airlight), each (3,): a colour K at ``depth_mm`` behind the front face,
-    seen at ``theta_deg`` inside the medium, looks like ``K * transmittance + airlight``."""
+    seen at ``theta_deg`` inside the medium, looks like ``K * transmittance + airlight``
+    (clear air, ``(1, 0)``, when ``model`` is None)."""
+    if model is None:
+        return np.ones(3), np.zeros(3)
     path = float(depth_mm) / math.cos(math.radians(theta_deg))
     transmit = np.exp(-np.asarray(model.sigma_per_mm, np.float64) * path)
     air = np.asarray(model.A, np.float64) * (1.0 - np.exp(-np.asarray(model.beta_per_mm, np.float64) * path))
@@ -126,19 +130,13 @@ def render_look(colour: np.ndarray, alpha: np.ndarray, lit: np.ndarray, z_mm, pi
             continue
         a_k = alpha[k, rows[1], cols[1]]
         weight = (1.0 - acc[rows[0], cols[0]]) * a_k
-        if model is None:
-            transmit, air = np.ones(3), np.zeros(3)
-        else:
-            transmit, air = medium_terms(model, z[k] - z[0], theta_deg)
+        transmit, air = medium_terms(model, z[k] - z[0], theta_deg)
         seen = colour[k, rows[1], cols[1]] * lit[k, rows[1], cols[1], None]
         seen *= (light * transmit.astype(np.float32))
         seen += (light * air.astype(np.float32))
         look[rows[0], cols[0]] += weight[..., None] * seen
         acc[rows[0], cols[0]] += weight
-    if model is None:
-        transmit, air = np.ones(3), np.zeros(3)
-    else:
-        transmit, air = medium_terms(model, back_depth_mm(z), theta_deg)
+    transmit, air = medium_terms(model, back_depth_mm(z), theta_deg)
     behind = (room.background * transmit + air) * room.light
     look += (1.0 - acc)[..., None] * behind.astype(np.float32)
     return look, np.minimum(acc, 1.0)

@@ -23,36 +23,19 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.appearance.judge import LookErrors, hue_difference_deg, lab, look_errors
 from fab.appearance.look import Room, render_look
+from fab.appearance.refine import ViewTarget
 from fab.colour import srgb_to_linear
 from fab.evaluate import render_mesh
 
-__all__ = ["MeshView", "mesh_views", "ViewLook", "score_looks", "hue_error_p99"]
+__all__ = ["ViewTarget", "mesh_views", "ViewLook", "score_looks", "hue_error_p99"]
 
 
-@dataclass
-class MeshView:
-    """The mesh seen from one view on the stack's grid.
-
-    Attributes
-    ----------
-    theta_deg, phi_deg : float
-    albedo : (H, W, 3) float32
-        Linear RGB of the first hit (0 where the ray misses).
-    covered : (H, W) bool
-    """
-
-    theta_deg: float
-    phi_deg: float
-    albedo: np.ndarray
-    covered: np.ndarray
-
-
-def mesh_views(mesh_in_stack, shape: tuple[int, int], pitch_mm: float, z0_mm: float, views) -> list[MeshView]:
+def mesh_views(mesh_in_stack, shape: tuple[int, int], pitch_mm: float, z0_mm: float, views) -> list[ViewTarget]:
     """Ray-cast the mesh for each (theta, phi) in ``views`` on an (H, W) grid of ``pitch_mm``."""
     out = []
     for theta, phi in views:
         rgb, covered = render_mesh(mesh_in_stack, shape[0], shape[1], pitch_mm, z0_mm, theta, phi)
-        out.append(MeshView(float(theta), float(phi), srgb_to_linear(rgb), covered))
+        out.append(ViewTarget(float(theta), float(phi), srgb_to_linear(rgb), covered))
     return out
 
 
@@ -78,7 +61,7 @@ def hue_error_p99(adapted: np.ndarray, intended: np.ndarray, mask: np.ndarray, c
 
 
 def score_looks(colour: np.ndarray, alpha: np.ndarray, lit: np.ndarray, z_mm, pitch_mm: float,
-                meshes: list[MeshView], model: AirlightModel | None, room: Room | None = None,
+                meshes: list[ViewTarget], model: AirlightModel | None, room: Room | None = None,
                 intended: np.ndarray | None = None) -> list[ViewLook]:
     """The look of a stack from every view of ``meshes``, judged against the mesh.
 
@@ -92,7 +75,7 @@ def score_looks(colour: np.ndarray, alpha: np.ndarray, lit: np.ndarray, z_mm, pi
         Lit fraction (ones for no shadows).
     z_mm : (L,) float
     pitch_mm : float
-    meshes : list of MeshView
+    meshes : list of ViewTarget
     model : AirlightModel or None
         The medium (None: clear air).
     room : Room, optional
