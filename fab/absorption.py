@@ -43,6 +43,19 @@ class AirlightModel:
         return cls(np.asarray(airlight.A, np.float64), np.asarray(airlight.sigma_per_mm, np.float64),
                    np.asarray(airlight.beta_per_mm, np.float64))
 
+    def with_surround(self, surround: float) -> "AirlightModel":
+        """The same medium in a room whose mirrored surround is ``surround`` times as bright.
+
+        The airlight is the room mirrored by the faces of the stack (DESIGN 4.8), so it scales
+        with the brightness of what the glass mirrors relative to the light falling on the stack.
+        The tile's A is for a surround of 1 (a uniformly lit white room, or the calibration's
+        room for a calibrated tile); attenuation does not change.
+        """
+        s = float(surround)
+        if not (np.isfinite(s) and s >= 0.0):
+            raise ValueError(f"surround must be a finite number >= 0, got {surround!r}")
+        return AirlightModel(np.asarray(self.A, np.float64) * s, self.sigma_per_mm, self.beta_per_mm)
+
 
 def apparent_colour(model: AirlightModel, K: np.ndarray, depth_mm: float | np.ndarray) -> np.ndarray:
     """Forward model: apparent linear colour of printed colour ``K`` (..., 3) at ``depth_mm``."""

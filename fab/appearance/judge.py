@@ -1,11 +1,25 @@
-"""Judging a look against the mesh albedo: raw and adapted CIEDE2000, and hue error (DESIGN 4.8).
+"""Judging a look against the mesh albedo (DESIGN 4.8): CIEDE2000 raw and under two adaptations,
+the contrast kept, the structural similarity of lightness, and the hue error.
 
-*Raw* compares the look with the albedo as they are. *Adapted* first allows the whole view to be
-uniformly duller or tinted: per channel, the gain and offset that bring the look closest to the
-albedo in the least-squares sense over the pixels both cover, ``albedo ~ gain * look + offset``,
-are applied to the look before comparing.
-The eye forgives that (a stack seen through glass is darker and a little milky all over); it does
-not forgive parts that disagree, such as bands along layer boundaries, and those remain.
+*Raw* compares the look with the albedo as they are. The two adaptations first allow the whole
+view to be uniformly different, fitted per channel in linear RGB by least squares over the pixels
+both cover:
+
+* *adapted* (a gain and an offset): ``albedo ~ gain * look + offset``. It forgives an object that
+  is uniformly duller, tinted *and* milkier. It also stretches any lost contrast back and removes
+  any veil, which the eye does not do, so it is never reported alone;
+* *von Kries* (a gain alone): ``albedo ~ gain * look``, the eye's adaptation to the colour and
+  level of the light. A veil is not forgiven.
+
+What the adaptations forgive is reported beside them, with nothing fitted:
+
+* *contrast kept*: the spread of the look's CIE L* (95th less 5th percentile over the judged
+  pixels) over the same spread of the albedo's. 1 keeps the object's contrast; a veil or a dimmed
+  object lowers it;
+* *SSIM of lightness*: the structural similarity (Wang et al. 2004, scikit-image's
+  ``structural_similarity`` with Gaussian weights, sigma 1.5 px) of the look's L* against the
+  albedo's, averaged over the judged pixels. It sees lost local contrast and a lifted mean as well
+  as structure that disagrees.
 """
 
 from __future__ import annotations
@@ -16,7 +30,18 @@ import numpy as np
 
 from fab.colour import _colour_science, delta_e_2000, linear_to_srgb
 
-__all__ = ["fit_gain_offset", "adapt", "LookErrors", "look_errors", "hue_difference_deg", "lab"]
+__all__ = ["fit_gain_offset", "fit_gain", "adapt", "LookErrors", "look_errors", "hue_difference_deg", "lab",
+           "lightness", "contrast_spread", "contrast_kept", "lightness_ssim", "ADAPTATIONS"]
+
+#: What each adapted figure allows, as reported beside it (``scores.json``, ``stack.json``).
+ADAPTATIONS = {
+    "adapted": "per-channel gain and offset (linear RGB, least squares) fitted over the view: "
+               "forgives a duller, tinted and milkier object, stretches lost contrast back",
+    "von_kries": "per-channel gain alone (linear RGB, least squares) fitted over the view: "
+                 "forgives a duller or tinted object, not a veil",
+}
+#: Percentiles of L* whose difference is the contrast (the spread of the object's lightness).
+CONTRAST_PERCENTILES = (5.0, 95.0)
 
 def fit_gain_offset(look: np.ndarray, albedo: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per channel, the gain and offset that bring ``look`` closest to ``albedo`` (least
@@ -49,6 +74,90 @@ def fit_gain_offset(look: np.ndarray, albedo: np.ndarray) -> tuple[np.ndarray, n
     return gain, offset
 
 
+def fit_gain(look: np.ndarray, albedo: np.ndarray) -> np.ndarray:
+    """Per channel, the gain alone (von Kries) that brings ``look`` closest to ``albedo`` (least
+    squares): ``albedo ~ gain * look``.
+
+    Parameters
+    ----------
+    look, albedo : (N, 3) float
+        Linear RGB of the same pixels.
+
+    Returns
+    -------
+    gain : (3,) float64
+        1 where the look is black in a channel.
+    """
+    look = np.asarray(look, np.float64)
+    albedo = np.asarray(albedo, np.float64)
+    gain = np.ones(3)
+    for c in range(3):
+        xx = float(np.dot(look[:, c], look[:, c]))
+        if xx > 1e-12:
+            gain[c] = float(np.dot(look[:, c], albedo[:, c])) / xx
+    return gain
+
+
+def lightness(linear_rgb: np.ndarray) -> np.ndarray:
+    """CIE L* (0-100, white Y = 1) of linear sRGB-primaries colours, (..., 3) -> (...).
+
+    Y is the sRGB luminance row (Rec. 709 primaries, D65), so this equals the L of :func:`lab`.
+    """
+    rgb = np.asarray(linear_rgb, np.float64)
+    y = np.clip(rgb[..., 0] * 0.2126729 + rgb[..., 1] * 0.7151522 + rgb[..., 2] * 0.0721750, 0.0, None)
+    eps, kappa = 216.0 / 24389.0, 24389.0 / 27.0
+    return np.where(y > eps, 116.0 * np.cbrt(y) - 16.0, kappa * y)
+
+
+def contrast_spread(l_star: np.ndarray) -> float:
+    """The spread of lightness: 95th less 5th percentile of L* values (NaN when empty)."""
+    v = np.asarray(l_star, np.float64).ravel()
+    if v.size == 0:
+        return float("nan")
+    lo, hi = np.percentile(v, CONTRAST_PERCENTILES)
+    return float(hi - lo)
+
+
+def contrast_kept(look_l: np.ndarray, albedo_l: np.ndarray) -> float:
+    """The look's lightness spread over the albedo's (:func:`contrast_spread`) on the same pixels;
+    NaN when the albedo has no spread (a flat object keeps no contrast to speak of)."""
+    ref = contrast_spread(albedo_l)
+    if not ref > 1e-6:
+        return float("nan")
+    return contrast_spread(look_l) / ref
+
+
+def lightness_ssim(look_l: np.ndarray, albedo_l: np.ndarray, mask: np.ndarray, sigma_px: float = 1.5) -> float:
+    """Structural similarity of two L* images, averaged over ``mask``.
+
+    Parameters
+    ----------
+    look_l, albedo_l : (H, W) float
+        CIE L* images (0-100).
+    mask : (H, W) bool
+        Pixels judged. Outside it each image is set to its own mean over the mask, so that the
+        silhouette, where both images end, adds no structure of its own.
+    sigma_px : float
+        Gaussian window (Wang et al.'s 1.5 px).
+
+    Returns
+    -------
+    float in [-1, 1]; NaN when no pixel is judged.
+    """
+    from skimage.metrics import structural_similarity
+
+    mask = np.asarray(mask, bool)
+    if not mask.any():
+        return float("nan")
+    a = np.where(mask, look_l, float(np.mean(look_l[mask]))).astype(np.float64)
+    b = np.where(mask, albedo_l, float(np.mean(albedo_l[mask]))).astype(np.float64)
+    if min(mask.shape) < 7:
+        return float("nan")
+    _, ssim_map = structural_similarity(a, b, data_range=100.0, gaussian_weights=True, sigma=sigma_px,
+                                        use_sample_covariance=False, full=True)
+    return float(np.mean(ssim_map[mask]))
+
+
 def adapt(look: np.ndarray, gain: np.ndarray, offset: np.ndarray) -> np.ndarray:
     """Apply the adaptation: ``gain * look + offset``, clipped to [0, 1]."""
     return np.clip(np.asarray(look, np.float64) * gain + offset, 0.0, 1.0)
@@ -77,15 +186,17 @@ def _stats(values: np.ndarray) -> tuple[float, float, float]:
 
 @dataclass
 class LookErrors:
-    """CIEDE2000 of a look against the albedo over the pixels both cover.
+    """CIEDE2000 of a look against the albedo over the pixels both cover, and what the
+    adaptations forgive.
 
     Attributes
     ----------
     pixels : int
     raw_mean, raw_median, raw_p95 : float
     adapted_mean, adapted_median, adapted_p95 : float
+        After a per-channel gain and offset (:data:`ADAPTATIONS`).
     gain, offset : list of 3 float
-        The adaptation (linear RGB).
+        That adaptation (linear RGB).
     hue_p99_deg : float
         99th percentile of the adapted look's hue error over pixels whose albedo chroma is above
         ``chroma_min`` (NaN when there are none).
@@ -104,11 +215,19 @@ class LookErrors:
     offset: list
     hue_p99_deg: float
     chroma_pixels: int
+    von_kries_mean: float = float("nan")
+    von_kries_p95: float = float("nan")
+    von_kries_gain: list | None = None
+    contrast_kept: float = float("nan")
+    contrast_look: float = float("nan")
+    contrast_albedo: float = float("nan")
+    ssim_lightness: float = float("nan")
 
 
 def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
                 chroma_min: float = 10.0, hue: bool = True, raw: bool = True) -> tuple[LookErrors, dict]:
-    """Raw and adapted CIEDE2000 of a look against the albedo where ``mask`` holds.
+    """Raw and adapted CIEDE2000 of a look against the albedo where ``mask`` holds, the contrast
+    kept and the SSIM of lightness.
 
     Parameters
     ----------
@@ -119,7 +238,8 @@ def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
     chroma_min : float
         Albedo chroma (CIE LCh) above which the hue error is counted.
     hue, raw : bool
-        Measure the hue error and the raw error (False leaves them NaN, and is faster).
+        Measure the hue error and the raw and von Kries errors (False leaves them NaN, and is
+        faster). The contrast kept and the SSIM of lightness are always measured.
 
     Returns
     -------
@@ -135,13 +255,24 @@ def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
     gain, offset = fit_gain_offset(seen, a)
     adapted = adapt(seen, gain, offset).astype(np.float32)
     srgb_a = linear_to_srgb(a)
-    if not raw:
+    measure_raw = bool(raw)
+    if not measure_raw:
         raw = np.full(a.shape[0], np.nan, np.float32)
     elif a.size:
         raw = np.asarray(delta_e_2000(linear_to_srgb(seen), srgb_a), np.float32)
     else:
         raw = np.zeros(0, np.float32)
     ad = np.asarray(delta_e_2000(linear_to_srgb(adapted), srgb_a), np.float32) if a.size else np.zeros(0, np.float32)
+    vk_mean = vk_p95 = float("nan")
+    vk_gain = None
+    if measure_raw and a.size:
+        gain_vk = fit_gain(seen, a)
+        vk = np.asarray(delta_e_2000(linear_to_srgb(np.clip(seen * gain_vk, 0.0, 1.0)), srgb_a), np.float32)
+        vk_mean, vk_p95, vk_gain = float(np.mean(vk)), float(np.percentile(vk, 95)), gain_vk.tolist()
+    look_l, albedo_l = lightness(look), lightness(albedo)
+    spread_look, spread_albedo = contrast_spread(look_l[mask]), contrast_spread(albedo_l[mask])
+    kept = contrast_kept(look_l[mask], albedo_l[mask]) if a.size else float("nan")
+    ssim = lightness_ssim(look_l, albedo_l, mask) if a.size else float("nan")
     hue_p99, n_chroma = float("nan"), 0
     if a.size and hue:
         lab_a, lab_s = lab(a), lab(adapted)
@@ -150,7 +281,7 @@ def look_errors(look: np.ndarray, albedo: np.ndarray, mask: np.ndarray,
         if n_chroma:
             hue_p99 = float(np.percentile(hue_difference_deg(lab_s[chromatic], lab_a[chromatic]), 99))
     errors = LookErrors(int(mask.sum()), *_stats(raw), *_stats(ad), gain.tolist(), offset.tolist(),
-                        hue_p99, n_chroma)
+                        hue_p99, n_chroma, vk_mean, vk_p95, vk_gain, kept, spread_look, spread_albedo, ssim)
     maps = {"raw": np.full((h, w), np.nan, np.float32), "adapted": np.full((h, w), np.nan, np.float32),
             "adapted_look": np.zeros((h, w, 3), np.float32)}
     maps["raw"][mask] = raw
