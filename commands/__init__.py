@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-__all__ = ["main", "build_parser", "join_dash_values"]
+__all__ = ["main", "build_parser", "join_dash_values", "Parser"]
 
 #: Options whose value may begin with '-' (``--view -x``), which argparse would otherwise read as
 #: an option of its own.
@@ -29,10 +29,20 @@ def join_dash_values(argv: list[str]) -> list[str]:
     return out
 
 
+class Parser(argparse.ArgumentParser):
+    """argparse, with a refusal in one line on stderr as every other refusal of the command: the
+    error names the option, and ``--help`` (not a usage block) shows the rest. Sub-command
+    parsers are of this class too (argparse makes them of their parent's class)."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {' '.join(str(message).split())} "
+                     f"(see '{self.prog} --help')\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from commands import calibrate, compute, preview, print_layer, print_stack, rip_sim
 
-    parser = argparse.ArgumentParser(
+    parser = Parser(
         prog="multilayer",
         description="Turn 3D models into multilayer models (stacks of printed layer images on "
                     "glass or acrylic tiles) and preview them.")

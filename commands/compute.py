@@ -20,7 +20,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     from fab.appearance.correct import LookCorrection
-    from commands.arguments import colour_arg
+    from commands.arguments import SURROUND_HELP, colour_arg, surround_arg
     from fab.projection import PROJECTIONS, ProjectionOptions
 
     defaults = ProjectionOptions()
@@ -73,6 +73,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--design-angle", type=float, dest="design_angle", metavar="DEG",
                    help="look corrections: view angle inside the medium the depth compensation is made "
                         f"for (default {LookCorrection().design_theta_deg:g})")
+    p.add_argument("--surround", type=surround_arg, metavar="S",
+                   help=f"meshes: {SURROUND_HELP}; the corrections aim at the look in that room "
+                        "(default 1)")
     p.add_argument("--default-colour", type=colour_arg, dest="default_colour", metavar="R,G,B",
                    help="colour (0-255 sRGB, or #rrggbb) for parts that have none; STL files, "
                         "which never have colour, default to mid grey")
@@ -116,6 +119,12 @@ def _look_parameters(args: argparse.Namespace):
     if args.design_angle is not None and not 0.0 <= args.design_angle < 90.0:
         raise ValueError(f"--design-angle must be in [0, 90) degrees, got {args.design_angle:g}")
     return LookCorrection(**given)
+
+
+def _medium_phrase(tile, surround: float) -> str:
+    """``assembly air-gap (loose film), surround 1`` for the progress line."""
+    film = f" ({tile.film_mounting} film)" if tile.film_mounting else ""
+    return f"assembly {tile.assembly}{film}, surround {surround:g}"
 
 
 def _run_surface(args: argparse.Namespace) -> int:
@@ -168,6 +177,7 @@ def _run_surface(args: argparse.Namespace) -> int:
     placed = place_surface(mesh, rotation, tile, args.layers, args.resolution, args.dpi, theta)
     placement, geometry = placed.placement, placed.geometry
     absorption = not args.no_absorption
+    surround = 1.0 if args.surround is None else float(args.surround)
     if absorption and not tile.airlight.calibrated:
         progress.warn(f"tile {tile.id} is not calibrated: absorption uses its nominal airlight "
                      f"parameters ({tile.airlight.source}); run 'multilayer calibrate' for measured ones")
@@ -175,7 +185,8 @@ def _run_surface(args: argparse.Namespace) -> int:
         method=args.method,
         projection=ProjectionOptions(graphcut=not args.no_graphcut, cut_weight=args.cut_weight),
         corrections=args.corrections, shadow_correction=not args.no_shadow_correction,
-        absorption=absorption, airlight=AirlightModel.from_profile(tile.airlight),
+        absorption=absorption,
+        airlight=AirlightModel.from_profile(tile.airlight).with_surround(surround),
         compress_layers=3 if args.compress_layers is None else args.compress_layers, look=look,
         light_cone_rad=math.radians(tile.critical_angle_deg),
         refine=RefineOptions() if args.refine else None,
@@ -185,10 +196,11 @@ def _run_surface(args: argparse.Namespace) -> int:
     progress.say(f"{Path(args.mesh).name}: {len(mesh.faces)} faces -> {args.layers} layers of "
                  f"{placement.width_px} x {placement.height_px} px on {tile.id} "
                  f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "
-                 f"theta_max {theta:.1f} deg, method {args.method})")
+                 f"theta_max {theta:.1f} deg, method {args.method}; {_medium_phrase(tile, surround)})")
     result = compute_surface_layers(placed.mesh, geometry, options, progress)
     steps = options.describe(result.notes)
     steps["view"] = args.view
+    steps["surround"] = surround
     steps["bake"] = args.bake
     steps["default_colour"] = None if args.default_colour is None else list(args.default_colour)
     if absorption:

@@ -72,6 +72,7 @@ def _positive_int(text: str) -> int:
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     """Register ``preview`` on an ``argparse`` sub-parser collection and return its parser."""
+    from commands.arguments import SURROUND_HELP, surround_arg
     from commands.preview_surface import parse_background, parse_light
 
     parser = subparsers.add_parser(
@@ -96,6 +97,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--light", metavar="L|R,G,B", type=parse_light,
                         help="surface stacks: room light relative to the light the colours and the "
                              "tile calibration assume, linear (default: 1)")
+    parser.add_argument("--surround", metavar="S", type=surround_arg,
+                        help=f"surface stacks: {SURROUND_HELP} (default: the surround the stack "
+                             "was computed for, else 1)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     parser.add_argument("--html", action=argparse.BooleanOptionalAction, default=True,
                         help="also write stack.html, the interactive 3D preview to open in a "
@@ -135,6 +139,9 @@ def run(args: argparse.Namespace) -> int:
     if stack.kind == "volume":
         from commands.preview_volume import run_volume
 
+        if getattr(args, "surround", None) is not None:
+            print("note: --surround is for surface stacks: a volume stack is seen backlit",
+                  file=sys.stderr)
         code = run_volume(args, stack, folder, views)
         if code == 0 and getattr(args, "html", True):
             code = _volume_page(stack, Path(args.out) if getattr(args, "out", None) else folder / "preview")

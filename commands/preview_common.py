@@ -1,14 +1,16 @@
-"""Helpers the ``preview`` commands share: view names, PNG bytes, the source file, JSON values."""
+"""Helpers the ``preview`` commands share: view names, PNG bytes, the source file, JSON values, and
+the medium a surface stack is seen through (its tile's airlight in the room's surround)."""
 
 from __future__ import annotations
 
 import io
 import math
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["view_name", "png_bytes", "u8", "find_source", "nan_to_none"]
+__all__ = ["view_name", "png_bytes", "u8", "find_source", "nan_to_none", "Medium", "stack_medium"]
 
 
 def view_name(theta_deg: float, phi_deg: float) -> str:
@@ -53,3 +55,77 @@ def nan_to_none(value):
     if isinstance(value, float) and not math.isfinite(value):
         return None
     return value
+
+
+#: How the assembly of a tile record reads in labels.
+_FILMS = {"loose": "loose film", "bonded": "bonded film", None: "no film"}
+
+
+@dataclass(frozen=True)
+class Medium:
+    """What a surface stack's look is seen through, as the preview and its 3D page assume it.
+
+    Attributes
+    ----------
+    model : fab.absorption.AirlightModel or None
+        The tile record's airlight scaled to the surround (None: none recorded, clear glass).
+    surround : float
+        Brightness of what the glass mirrors relative to the light on the stack.
+    surround_from : {"--surround", "stack", "default"}
+        Where the surround came from: the option, the stack's ``steps.surround`` (what it was
+        computed for), or 1.
+    assembly, film_mounting : str or None
+        From the tile record (None when the stack predates them).
+    """
+
+    model: object
+    surround: float
+    surround_from: str
+    assembly: str | None
+    film_mounting: str | None
+
+    @property
+    def assembly_label(self) -> str:
+        """``air-gap, loose film``, ``laminated``, or ``assembly not recorded``."""
+        if self.assembly is None:
+            return "assembly not recorded"
+        if self.assembly == "laminated":
+            return "laminated"
+        return f"{self.assembly}, {_FILMS.get(self.film_mounting, str(self.film_mounting))}"
+
+    def label(self) -> str:
+        """One line: the assembly and the surround the look assumes."""
+        origin = {"--surround": "given", "stack": "as computed", "default": "default"}[self.surround_from]
+        if self.model is None:
+            return f"{self.assembly_label}; no airlight recorded: seen through clear glass"
+        return f"{self.assembly_label}; surround {self.surround:g} ({origin})"
+
+
+def recorded_surround(stack) -> float | None:
+    """The surround a stack was computed for (``steps.surround``), None when not recorded."""
+    value = (stack.steps or {}).get("surround") if isinstance(stack.steps, dict) else None
+    if isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+            and value >= 0:
+        return float(value)
+    return None
+
+
+def stack_medium(stack, surround: float | None = None) -> Medium:
+    """The medium of a surface stack's look: its tile record's airlight
+    (:func:`fab.appearance.stack_look.tile_airlight`) in the surround given, else the one the
+    stack was computed for, else 1."""
+    from fab.appearance.stack_look import tile_airlight
+
+    if surround is not None:
+        value, origin = float(surround), "--surround"
+    elif recorded_surround(stack) is not None:
+        value, origin = recorded_surround(stack), "stack"
+    else:
+        value, origin = 1.0, "default"
+    model = tile_airlight(stack.tile)
+    if model is not None:
+        model = model.with_surround(value)
+    tile = stack.tile if isinstance(stack.tile, dict) else {}
+    assembly = tile.get("assembly") if isinstance(tile.get("assembly"), str) else None
+    film = tile.get("film_mounting") if isinstance(tile.get("film_mounting"), str) else None
+    return Medium(model, value, origin, assembly, film)

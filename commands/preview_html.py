@@ -44,27 +44,33 @@ def _volume_layers(stack, size: int):
     return out, stack.pixel_pitch_mm * stack.width_px / w
 
 
-def page_stack(stack, room=None, max_px: int | None = None, lit=None, layers=None):
+def page_stack(stack, room=None, max_px: int | None = None, lit=None, layers=None, medium=None):
     """The :class:`fab.webview.page.PageStack` of a stack read from its folder.
 
     ``lit`` is the stack's :class:`fab.appearance.lit.LitFraction` when the caller already has it
     (its working grid does not depend on the grid it was computed from); otherwise it is
     computed here, with the inter-reflection fill. ``layers`` are the stack's layers already on
-    the page's grid, when the caller has them."""
+    the page's grid, when the caller has them. ``medium`` is the
+    :class:`commands.preview_common.Medium` the look is seen through (default: the stack's
+    tile record in the surround it was computed for, else 1): the page's shader uses its
+    surround-scaled airlight and the page says which assembly and surround it assumes."""
+    from commands.preview_common import stack_medium
     from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
-    from fab.appearance.stack_look import preview_grid, tile_airlight, tile_light_cone_rad
+    from fab.appearance.stack_look import preview_grid, tile_light_cone_rad
     from fab.webview.page import MAX_PAGE_PX, PageStack
 
     size = int(max_px or MAX_PAGE_PX)
-    model = tile_airlight(stack.tile)
+    medium = stack_medium(stack) if medium is None else medium
+    model = medium.model
     airlight = None if model is None else {"A": np.asarray(model.A).tolist(),
                                            "sigma_per_mm": np.asarray(model.sigma_per_mm).tolist(),
                                            "beta_per_mm": np.asarray(model.beta_per_mm).tolist()}
     z = np.asarray(stack.z_mm, np.float64)
     lit = None
+    label = f"medium: {medium.label()}"
     if stack.kind == "volume":
         layers, pitch = _volume_layers(stack, size)
-        airlight = None
+        airlight, label = None, ""
     else:
         alpha, pitch, layers = _surface_layers(stack, size, layers)
         if len(z) > 1:
@@ -79,14 +85,16 @@ def page_stack(stack, room=None, max_px: int | None = None, lit=None, layers=Non
     title = f"{tile.get('id', 'stack')}: {len(z)} layers" + (
         f" of {Path(str((stack.source or {}).get('file', ''))).name}" if isinstance(stack.source, dict) else "")
     return PageStack(stack.kind, layers, pitch, z, float(stack.theta_max_deg), tile, airlight, lit,
-                     light, background, title)
+                     light, background, title, label)
 
 
-def write_stack_page(stack, out: Path, mesh_in_stack=None, room=None, lit=None, layers=None) -> Path:
+def write_stack_page(stack, out: Path, mesh_in_stack=None, room=None, lit=None, layers=None,
+                     medium=None) -> Path:
     """Write ``out/stack.html`` atomically; returns its path."""
     from fab.exchange.atomic import atomic_write_text
     from fab.webview.page import build_page
 
     path = Path(out) / "stack.html"
-    atomic_write_text(path, build_page(page_stack(stack, room, lit=lit, layers=layers), mesh_in_stack))
+    atomic_write_text(path, build_page(page_stack(stack, room, lit=lit, layers=layers, medium=medium),
+                                       mesh_in_stack))
     return path

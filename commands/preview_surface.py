@@ -5,7 +5,12 @@ it), the stack *as seen through the medium* (:mod:`fab.appearance`: each layer l
 light that gets past the layers in front and seen through the glass in front of it, over the
 background behind the stack) and the printed colours as they are; when the source mesh is at
 hand, the mesh along the same rays, with cracks, ghosts and the colour error of both the look
-(raw, and adapted to a uniform gain and offset) and the printed colours. Writes
+and the printed colours. The look is judged as :mod:`fab.appearance.judge` does: CIEDE2000 raw,
+after a per-channel gain and offset ("adapted") and after a gain alone ("von Kries"), and beside
+them what those adaptations forgive, the contrast kept and the SSIM of lightness. The medium is
+the tile record's airlight in the room's surround (``--surround``, else the one the stack was
+computed for); the summary, ``scores.json``, the contact sheet and the page say which assembly
+and surround they assume. Writes
 ``VIEW_look.png``, ``VIEW_printed.png``, ``VIEW_mesh.png``, ``contact_sheet.png``,
 ``scores.json`` and ``stack.html`` (the interactive 3D preview, :mod:`fab.webview`), every file
 atomically.
@@ -64,52 +69,116 @@ def _load_mesh(path: Path, default_colour=None):
         return None, f"cannot load mesh {path} ({type(exc).__name__}: {exc})"
 
 
+#: The preview table's columns with a mesh: (heading over the group, heading, width, row key,
+#: figure key within it or None, kind). Kept within 120 characters.
+_COLUMNS = (
+    ("", "view", 15, "view", None, "text"), ("", "theta", 5, "theta_deg", None, "g"),
+    ("", "phi", 5, "phi_deg", None, "g"), ("", "band", 4, "band_px", None, "int"),
+    ("", "object", 7, "object_px", None, "int"), ("", "cracks", 7, "crack_fraction", None, "pct"),
+    ("", "raw", 7, "raw_crack_fraction", None, "pct"), ("", "ghosts", 7, "ghost_fraction", None, "pct"),
+    ("printed", "dE", 7, "delta_e_mean", None, "num"),
+    ("look dE00 (mean)", "raw", 6, "look", "raw_mean", "num"),
+    ("", "adapted", 7, "look", "adapted_mean", "num"), ("", "vKries", 6, "look", "von_kries_mean", "num"),
+    ("look", "kept", 5, "look", "contrast_kept", "num"), ("", "SSIM", 5, "look", "ssim_lightness", "num"),
+    ("", "hue99", 6, "look", "hue_p99_deg", "num1"),
+)
+#: The line under the table that says what its look columns are.
+_LEGEND = ("look dE00 (CIEDE2000 against the mesh albedo): raw; adapted = after a per-channel gain and "
+           "offset;\nvKries = after a gain alone. kept = contrast kept (L* p95-p5 of the look over the "
+           "albedo's); SSIM of L*; hue99 (deg)")
+
+
+def _cell(value, width: int, kind: str) -> str:
+    if value is None or (isinstance(value, float) and not math.isfinite(value)):
+        return f"{'n/a':>{width}}"
+    if kind == "text":
+        return f"{value:<{width}}"
+    if kind == "g":
+        return f"{value:>{width}g}"
+    if kind == "int":
+        return f"{value:>{width}d}"
+    if kind == "pct":
+        return f"{100.0 * value:>{width - 1}.2f}%"
+    return f"{value:>{width}.{1 if kind == 'num1' else 2}f}"
+
+
 def _table(rows: list[dict], with_mesh: bool) -> str:
     def pct(v):
         return "     n/a" if v is None else f"{100.0 * v:7.2f}%"
-
-    def num(v):
-        return "    n/a" if v is None else f"{v:7.2f}"
 
     if not with_mesh:
         lines = ["view               theta    phi   stack covers"]
         lines += [f"{r['view']:<18} {r['theta_deg']:5g} {r['phi_deg']:6g}   {pct(r['stack_covered_fraction'])}"
                   for r in rows]
         return "\n".join(lines)
-    lines = ["                                                              "
-             "printed      look dE00 (mean)",
-             "view               theta    phi  band   object    cracks     raw   ghosts"
-             "  dE mean      raw  adapted  hue p99"]
+    heads, top, pos = [], "", 0
+    for n, (group, head, width, *_rest) in enumerate(_COLUMNS):
+        heads.append(f"{head:<{width}}" if n == 0 else f"{head:>{width}}")
+        if group:  # a group heading starts over its first column and runs over the next ones
+            top = top.ljust(pos) + group
+        pos += width + 1
+    lines = [top, " ".join(heads)]
     for r in rows:
-        look = r["look"]
-        lines.append(
-            f"{r['view']:<18} {r['theta_deg']:5g} {r['phi_deg']:6g} {r['band_px']:5d} "
-            f"{r['object_px']:8d} {pct(r['crack_fraction'])} {pct(r['raw_crack_fraction'])} "
-            f"{pct(r['ghost_fraction'])} {num(r['delta_e_mean'])}  {num(look['raw_mean'])}  "
-            f"{num(look['adapted_mean'])}  {num(look['hue_p99_deg'])}")
+        cells = []
+        for _group, _head, width, key, sub, kind in _COLUMNS:
+            value = r.get(key) if sub is None else (r.get(key) or {}).get(sub)
+            cells.append(_cell(value, width, kind))
+        lines.append(" ".join(cells))
+    lines.append(_LEGEND)
     return "\n".join(lines)
 
 
 def _caption(theta: float, phi: float, score, look) -> list[str]:
+    """Four lines under a view on the contact sheet: the view and its band; cracks; ghosts and
+    the printed colours' error; the look's raw / adapted error and the contrast it keeps."""
     from fab.preview import caption_lines
 
     lines = caption_lines(theta, phi, score)
     if score is None:
         return lines
-    de = score.delta_e_mean
-    lines[-1] = (("printed dE " + ("n/a" if not np.isfinite(de) else f"{de:.1f}"))
-                 + (f"  look {look.raw_mean:.1f}/{look.adapted_mean:.1f}" if np.isfinite(look.raw_mean) else ""))
-    return lines
+
+    def fmt(v, digits=1):
+        return "n/a" if v is None or not np.isfinite(v) else f"{v:.{digits}f}"
+
+    pct = lambda v: "n/a" if v is None or not np.isfinite(v) else f"{100.0 * v:.2f}%"  # noqa: E731
+    return [f"theta {theta:g}  phi {phi:g}  band {score.band_px}px",
+            f"cracks {pct(score.crack_fraction)} (raw {pct(score.raw_crack_fraction)})",
+            f"ghosts {pct(score.ghost_fraction)}  printed dE {fmt(score.delta_e_mean)}",
+            f"look dE {fmt(look.raw_mean)}/{fmt(look.adapted_mean)}  kept {fmt(look.contrast_kept, 2)}"]
+
+
+#: Which adaptation (a key of ``scores.json``'s ``look.adaptations``) each figure of a view's
+#: ``look`` record was measured after.
+_ADAPTATION_OF = {
+    **{k: "none" for k in ("raw_mean", "raw_median", "raw_p95", "contrast_kept", "contrast_look",
+                           "contrast_albedo", "ssim_lightness")},
+    **{k: "adapted" for k in ("adapted_mean", "adapted_median", "adapted_p95", "gain", "offset",
+                              "hue_p99_deg")},
+    **{k: "von_kries" for k in ("von_kries_mean", "von_kries_p95", "von_kries_gain")},
+}
+
+
+def _tile_name(stack) -> str:
+    tile = stack.tile if isinstance(stack.tile, dict) else {}
+    return str(tile.get("id") or "the stack's tile")
+
+
+def _sheet_header(stack, medium, room) -> str:
+    """The contact sheet's header: the medium and room the look row assumes."""
+    light = room.light.tolist()
+    light_text = f"{light[0]:g}" if len(set(light)) == 1 else ",".join(f"{v:g}" for v in light)
+    return (f"look through {_tile_name(stack)}: {medium.label()}; room light {light_text}; "
+            f"background {','.join(f'{v:.2g}' for v in room.background.tolist())} (linear)")
 
 
 def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     """The preview of a ``kind = "surface"`` stack; returns the exit code."""
     from fab import evaluate, preview
-    from fab.appearance.judge import look_errors
+    from fab.appearance.judge import ADAPTATIONS, look_errors
     from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
     from fab.appearance.look import Room, render_look
-    from fab.appearance.stack_look import look_layers, printed_rgba, tile_airlight, tile_light_cone_rad
-    from commands.preview_common import find_source, nan_to_none, png_bytes, u8, view_name
+    from fab.appearance.stack_look import look_layers, printed_rgba, tile_light_cone_rad
+    from commands.preview_common import find_source, nan_to_none, png_bytes, stack_medium, u8, view_name
     from fab.colour import linear_to_srgb, srgb_to_linear
     from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
 
@@ -130,10 +199,12 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
         print(f"note: {note}: rendering the stack only", file=sys.stderr)
     else:
         mesh = evaluate.mesh_in_stack_coordinates(stack, mesh)
-    model = tile_airlight(stack.tile)
+    medium = stack_medium(stack, getattr(args, "surround", None))
+    model = medium.model
     if model is None:
         print("note: the stack's tile record has no airlight model: the look is shown through "
-              "clear glass", file=sys.stderr)
+              "clear glass" + (", and --surround has nothing to scale" if medium.surround_from == "--surround"
+                               else ""), file=sys.stderr)
     room = Room(light=getattr(args, "light", None) or (1.0, 1.0, 1.0),
                 background=getattr(args, "background", None) or (0.0, 0.0, 0.0))
     started = time.perf_counter()
@@ -159,7 +230,7 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
         from commands.preview_html import write_stack_page
 
         try:
-            page = write_stack_page(stack, out, mesh, room, lit, page_layers)
+            page = write_stack_page(stack, out, mesh, room, lit, page_layers, medium=medium)
         except OSError as exc:
             print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
             return 1
@@ -205,7 +276,8 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
         say(f"\r  {len(views)} views rendered in {time.perf_counter() - started:.1f} s" + " " * 24)
         labels = ["mesh", "look", "printed", "cracks/ghosts"] if mesh is not None else ["look", "printed"]
         sheet = preview.contact_sheet(cells, labels, captions, thumb_max=thumb,
-                                      masks=masks if mesh is not None else None)
+                                      masks=masks if mesh is not None else None,
+                                      header=[_sheet_header(stack, medium, room)])
         atomic_write_bytes(out / "contact_sheet.png", png_bytes(sheet))
         report = {
             "stack": str(folder.resolve()),
@@ -220,8 +292,13 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
                 "inter_reflection_fill": INTER_REFLECTION_FILL,
                 "room_light": room.light.tolist(), "background_linear": room.background.tolist(),
                 "airlight": None if model is None else {k: np.asarray(v).tolist() for k, v in asdict(model).items()},
+                "assembly": medium.assembly, "film_mounting": medium.film_mounting,
+                "surround": medium.surround, "surround_from": medium.surround_from,
+                "airlight_scaled_by_surround": model is not None,
                 "adapted": "after the per-channel gain and offset (linear RGB, least squares) that "
                            "bring the look closest to the mesh albedo over the view",
+                "adaptations": {"none": "nothing fitted: the look as it is", **ADAPTATIONS},
+                "adaptation_of": _ADAPTATION_OF,
             },
             "alpha_threshold": 0.5,
             "band": "ceil(0.5 * spacing_px * tan(theta)), at least 1 px on a grid coarser than the "
@@ -232,6 +309,7 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     except OSError as exc:
         print(f"multilayer preview: cannot write the preview into {out}: {exc}", file=sys.stderr)
         return 1
+    print(f"look through {_tile_name(stack)}: {medium.label()}")
     print(_table(rows, mesh is not None))
     print(f"wrote {len(views)} views, contact_sheet.png and scores.json to {out}"
           + ("; open stack.html in a browser to turn the stack in 3D" if getattr(args, "html", True) else ""))

@@ -16,7 +16,8 @@ reduce_image
 caption_lines
     The text under each column of the contact sheet.
 contact_sheet, sheet_size
-    The grid: one column per view, one row per kind of image, captions below.
+    The grid: one column per view, one row per kind of image, captions below, and optionally
+    header lines above (what the images assume).
 """
 
 from __future__ import annotations
@@ -158,19 +159,33 @@ def caption_lines(theta_deg: float, phi_deg: float, score=None) -> list[str]:
 
 
 def sheet_size(height: int, width: int, n_views: int, n_rows: int,
-               thumb_max: int = 256) -> tuple[int, int]:
+               thumb_max: int = 256, header_lines: int = 0) -> tuple[int, int]:
     """(sheet height, sheet width) in pixels of :func:`contact_sheet` for (H, W) images.
 
     Thumbnails are ``(ceil(H / f), ceil(W / f))`` with ``f = thumb_factor(H, W, thumb_max)``;
     columns are ``max(thumb width, MIN_COL_W)`` wide; the sheet is
-    ``PAD + n_rows (th + PAD) + CAPTION_LINES LINE_H + PAD`` high and
-    ``LABEL_W + n_views (column + PAD) + PAD`` wide.
+    ``PAD + n_rows (th + PAD) + CAPTION_LINES LINE_H + PAD`` high, plus
+    ``header_lines LINE_H + PAD`` with a header, and ``LABEL_W + n_views (column + PAD) + PAD``
+    wide.
     """
     f = thumb_factor(height, width, thumb_max)
     th, tw = math.ceil(height / f), math.ceil(width / f)
     col_w = max(tw, MIN_COL_W)
-    return (PAD + n_rows * (th + PAD) + CAPTION_LINES * LINE_H + PAD,
+    top = header_lines * LINE_H + PAD if header_lines > 0 else 0
+    return (top + PAD + n_rows * (th + PAD) + CAPTION_LINES * LINE_H + PAD,
             LABEL_W + n_views * (col_w + PAD) + PAD)
+
+
+def _wrap(text: str, fits) -> list[str]:
+    """``text`` broken at spaces into lines for which ``fits(line)`` holds (a word longer than
+    a line gets a line of its own)."""
+    lines: list[str] = []
+    for word in text.split(" "):
+        if lines and fits(lines[-1] + " " + word):
+            lines[-1] += " " + word
+        else:
+            lines.append(word)
+    return lines or [""]
 
 
 def _to_uint8(image: np.ndarray) -> np.ndarray:
@@ -179,7 +194,8 @@ def _to_uint8(image: np.ndarray) -> np.ndarray:
 
 def contact_sheet(cells: Sequence[Sequence[np.ndarray]], row_labels: Sequence[str],
                   captions: Sequence[Sequence[str]], thumb_max: int = 256,
-                  masks: Sequence[Sequence[np.ndarray | None]] | None = None) -> np.ndarray:
+                  masks: Sequence[Sequence[np.ndarray | None]] | None = None,
+                  header: Sequence[str] | None = None) -> np.ndarray:
     """Lay out per-view images in a grid with row labels and captions.
 
     Parameters
@@ -194,18 +210,29 @@ def contact_sheet(cells: Sequence[Sequence[np.ndarray]], row_labels: Sequence[st
         Larger side of a thumbnail, pixels (images are reduced by an integer factor).
     masks : optional sequence (views) of sequence (rows) of (H, W, 3) float or None
         Where given, a cell is reduced as ``max(mean(cell), max(mask))`` so thin marks survive.
+    header : optional sequence of str
+        Lines drawn across the top of the sheet (each wrapped at spaces to the sheet's width);
+        None or empty: no header, the sheet as :func:`sheet_size` gives it without one.
 
     Returns
     -------
     (sheet height, sheet width, 3) uint8
-        See :func:`sheet_size`.
+        See :func:`sheet_size` (``header_lines``: the wrapped header's lines).
     """
     from PIL import Image, ImageDraw, ImageFont
 
     n_views = len(cells)
     n_rows = len(row_labels)
     h, w = np.asarray(cells[0][0]).shape[:2]
-    sheet_h, sheet_w = sheet_size(h, w, n_views, n_rows, thumb_max)
+    font = ImageFont.load_default()
+    sheet_w = sheet_size(h, w, n_views, n_rows, thumb_max)[1]
+    top_lines: list[str] = []
+    if header:
+        measure = ImageDraw.Draw(Image.new("RGB", (1, 1)))
+        for line in header:
+            top_lines += _wrap(str(line), lambda t: measure.textlength(t, font=font) <= sheet_w - 2 * PAD)
+    sheet_h, sheet_w = sheet_size(h, w, n_views, n_rows, thumb_max, len(top_lines))
+    top = len(top_lines) * LINE_H + PAD if top_lines else 0
     f = thumb_factor(h, w, thumb_max)
     th, tw = math.ceil(h / f), math.ceil(w / f)
     col_w = max(tw, MIN_COL_W)
@@ -216,15 +243,16 @@ def contact_sheet(cells: Sequence[Sequence[np.ndarray]], row_labels: Sequence[st
             thumb = reduce_image(cell, f, "mean")
             if masks is not None and masks[j][i] is not None:
                 thumb = np.maximum(thumb, reduce_image(masks[j][i], f, "max"))
-            y0 = PAD + i * (th + PAD)
+            y0 = top + PAD + i * (th + PAD)
             sheet[y0:y0 + th, x0:x0 + tw] = _to_uint8(thumb)
     canvas = Image.fromarray(sheet)
     draw = ImageDraw.Draw(canvas)
-    font = ImageFont.load_default()
+    for n, line in enumerate(top_lines):
+        draw.text((PAD, PAD + n * LINE_H), line, fill=(0, 0, 0), font=font)
     for i, label in enumerate(row_labels):
-        y0 = PAD + i * (th + PAD)
+        y0 = top + PAD + i * (th + PAD)
         draw.text((PAD, y0 + th // 2 - LINE_H // 2), label, fill=(0, 0, 0), font=font)
-    y_cap = PAD + n_rows * (th + PAD)
+    y_cap = top + PAD + n_rows * (th + PAD)
     for j, lines in enumerate(captions):
         x0 = LABEL_W + j * (col_w + PAD)
         for n, line in enumerate(list(lines)[:CAPTION_LINES]):

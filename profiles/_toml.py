@@ -46,6 +46,19 @@ HEADER: dict[str, Check] = {
 }
 
 
+class Choice(tuple):
+    """A :data:`Check` accepting one string of ``choices``; :func:`validate` adds a
+    did-you-mean hint to its error."""
+
+    choices: tuple[str, ...]
+
+    def __new__(cls, choices: tuple[str, ...]) -> "Choice":
+        desc = "one of " + ", ".join(repr(c) for c in choices)
+        self = super().__new__(cls, (desc, lambda v: isinstance(v, str) and v in choices))
+        self.choices = tuple(choices)
+        return self
+
+
 def hint(key: str, choices: set[str] | list[str]) -> str:
     close = difflib.get_close_matches(key, sorted(choices), n=1)
     return f" (did you mean {close[0]!r}?)" if close else ""
@@ -143,15 +156,19 @@ def validate(data: dict[str, Any], origin: dict[str, Path], path: Path, spec: Sp
     """Check presence, types and ranges of every key of a merged profile, and id == file stem."""
     for table, keys in spec.items():
         section = data if table == "" else data.get(table, {})
-        for key, (desc, check) in keys.items():
+        for key, entry in keys.items():
+            desc, check = entry
             dotted = f"{table}.{key}" if table else key
             if key not in section:
                 if dotted in optional:
                     continue
                 raise ProfileError(f"{path}: missing key {dotted!r}")
-            if not check(section[key]):
+            value = section[key]
+            if not check(value):
+                close = (hint(value, list(entry.choices))
+                         if isinstance(entry, Choice) and isinstance(value, str) else "")
                 raise ProfileError(f"{origin.get(dotted, path)}: {dotted!r} must be {desc}, "
-                                   f"got {section[key]!r}")
+                                   f"got {value!r}{close}")
     if data["id"] != path.stem:
         raise ProfileError(f"{path}: 'id' must equal the file name stem {path.stem!r}, "
                            f"got {data['id']!r}")

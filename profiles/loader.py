@@ -1,18 +1,22 @@
 """Typed loading of tile (media) profiles from TOML files.
 
 A tile profile describes one kind of printable tile: its size, refractive index, the film laid
-between tiles (if any), its cost and the airlight model of DESIGN section 4.6. The file format,
-every key and its unit, and how user overrides work are described in ``docs/profiles.md``.
+between tiles (if any), how the stack is assembled (separate tiles with air gaps, or laminated),
+its cost and the airlight model of DESIGN sections 4.6 and 4.8. The file format, every key and
+its unit, and how user overrides work are described in ``docs/profiles.md``.
 
 Profiles are looked up by id along :func:`tile_search_path`: the user folder first (see
 :func:`user_profile_dir`), then the folder shipped inside the package, found through
 :func:`importlib.resources.files` so that it works from a plain (non-editable) install.
 
-This module only reads and checks data; it does no numerical work.
+This module reads and checks data. The one number it works out is the nominal airlight of an
+uncalibrated tile whose file leaves it out: :func:`profiles.nominal_medium.nominal_airlight` of
+the tile's assembly (Fresnel at every face in front of each layer), once per assembly.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -20,14 +24,22 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Callable
 
-from ._toml import (HEADER, NONNEG as _NONNEG, POS as _POS, SCHEMA_VERSION, STR as _STR,
-                    ProfileError, Spec, index, is_num as _is_num, load_merged, locate,
+from ._toml import (HEADER, NONNEG as _NONNEG, POS as _POS, SCHEMA_VERSION, STR as _STR, Choice,
+                    ProfileError, Sources, Spec, index, is_num as _is_num, load_merged, locate,
                     search_path, user_profile_dir)
+from .nominal_medium import ASSEMBLIES, FILM_MOUNTINGS
 
 __all__ = ["Airlight", "TileProfile", "ProfileError", "SCHEMA_VERSION", "load_tile",
-           "list_tiles", "tile_search_path", "user_profile_dir"]
+           "list_tiles", "tile_search_path", "user_profile_dir", "ASSEMBLIES", "FILM_MOUNTINGS",
+           "DEFAULT_ASSEMBLY", "FILM_INDEX"]
 
 RGB = tuple[float, float, float]
+
+#: ``assembly`` when a profile does not say: separate tiles with air between them, as the
+#: paper's stacks are built.
+DEFAULT_ASSEMBLY = "air-gap"
+#: Refractive index of the film (acetate) the nominal airlight assumes.
+FILM_INDEX = 1.48
 
 
 @dataclass(frozen=True)
@@ -62,6 +74,8 @@ class TileProfile:
     path: str
     sha256: str = ""
     inherited: tuple[tuple[str, str], ...] = ()  # (path, sha256) of each inherited file
+    assembly: str = DEFAULT_ASSEMBLY             # "air-gap" or "laminated"
+    film_mounting: str | None = None             # "loose" or "bonded"; None without a film
 
     @property
     def layer_spacing_mm(self) -> float:
@@ -90,13 +104,14 @@ class TileProfile:
         -------
         dict
             ``schema``, ``id``, ``name``, every number (including the derived ones), the
-            ``airlight`` sub-dict, ``sha256`` of the profile file's bytes as read, and
-            ``inherited``: a list of ``{"file", "sha256"}`` for each inherited file.
+            ``assembly`` and ``film_mounting``, the ``airlight`` sub-dict, ``sha256`` of the
+            profile file's bytes as read, and ``inherited``: a list of ``{"file", "sha256"}``
+            for each inherited file.
         """
         names = ("id", "name", "width_mm", "height_mm", "thickness_mm", "margin_mm",
                  "refractive_index", "film_thickness_mm", "cost_per_tile", "currency",
                  "layer_spacing_mm", "critical_angle_deg", "printable_width_mm",
-                 "printable_height_mm")
+                 "printable_height_mm", "assembly", "film_mounting")
         a = self.airlight
         return {"schema": SCHEMA_VERSION, **{k: getattr(self, k) for k in names},
                 "airlight": {"A": list(a.A), "sigma_per_mm": list(a.sigma_per_mm),
@@ -112,12 +127,13 @@ def _rgb(test: Callable[[float], bool]) -> Callable[[Any], bool]:
     return lambda v: isinstance(v, list) and len(v) == 3 and all(_is_num(x) and test(x) for x in v)
 
 
-# table -> key -> (description, check); "" is the top level. Every key listed is required.
+# table -> key -> (description, check); "" is the top level. Every key listed is required but
+# those in _OPTIONAL.
 _SPEC: Spec = {
-    "": HEADER,
+    "": {**HEADER, "assembly": Choice(ASSEMBLIES)},
     "geometry": {"width_mm": _POS, "height_mm": _POS, "thickness_mm": _POS, "margin_mm": _NONNEG},
     "optics": {"refractive_index": ("a number in (1, 3)", lambda v: _is_num(v) and 1 < v < 3)},
-    "film": {"thickness_mm": _NONNEG},
+    "film": {"thickness_mm": _NONNEG, "mounting": Choice(FILM_MOUNTINGS)},
     "cost": {"per_tile": _NONNEG,
              "currency": ("a 3-letter ISO 4217 code such as 'USD'",
                           lambda v: isinstance(v, str) and bool(re.fullmatch(r"[A-Z]{3}", v)))},
@@ -127,6 +143,10 @@ _SPEC: Spec = {
                  "beta_per_mm": ("a list of 3 numbers >= 0", _rgb(lambda x: x >= 0)),
                  "source": _STR},
 }
+#: The airlight's numbers: an uncalibrated tile may leave all three out (they are then derived).
+_NUMBERS = ("A", "sigma_per_mm", "beta_per_mm")
+_OPTIONAL = frozenset({"assembly", "film.mounting", "airlight.source",
+                       *(f"airlight.{k}" for k in _NUMBERS)})
 
 
 def _check_margin(data: dict[str, Any], origin: dict[str, Path], path: Path) -> None:
@@ -138,15 +158,86 @@ def _check_margin(data: dict[str, Any], origin: dict[str, Path], path: Path) -> 
                            f"got {g['margin_mm']!r}")
 
 
+def _nearest(origin: dict[str, Path], sources: Sources, path: Path, *keys: str) -> Path:
+    """Of the files that set ``keys``, the one nearest the loaded file along its inheritance
+    chain (the file itself first): the one to blame for a conflict between them."""
+    order = {Path(p): n for n, (p, _) in enumerate(sources)}
+    files = [origin[k] for k in keys if k in origin]
+    return min(files, key=lambda f: order.get(f, len(order))) if files else path
+
+
+def _check_assembly(data: dict[str, Any], origin: dict[str, Path], sources: Sources,
+                    path: Path) -> tuple[str, str | None]:
+    """(assembly, film mounting or None) of a merged profile; the defaults filled in."""
+    assembly = data.get("assembly", DEFAULT_ASSEMBLY)
+    film = data["film"]
+    if film["thickness_mm"] == 0:
+        if "mounting" in film:
+            raise ProfileError(f"{_nearest(origin, sources, path, 'film.mounting', 'film.thickness_mm')}: "
+                               f"'film.mounting' is given ({film['mounting']!r}) but "
+                               "'film.thickness_mm' is 0 (no film): leave 'film.mounting' out")
+        return assembly, None
+    mounting = film.get("mounting", "loose")
+    if assembly == "laminated" and mounting == "loose":
+        given = "" if "mounting" in film else " (the default when there is a film)"
+        raise ProfileError(f"{_nearest(origin, sources, path, 'assembly', 'film.mounting')}: "
+                           f"'film.mounting' is 'loose'{given}, but 'assembly' is 'laminated': a "
+                           "laminated stack bonds its films; set [film] mounting = \"bonded\"")
+    return assembly, mounting
+
+
+@functools.lru_cache(maxsize=32)
+def _nominal(assembly: str, n_tile: float, spacing_mm: float, film: str | None):
+    from .nominal_medium import Assembly, nominal_airlight
+
+    return nominal_airlight(Assembly(assembly, n_tile, spacing_mm, film, FILM_INDEX))
+
+
+def _airlight(data: dict[str, Any], path: Path, assembly: str, film: str | None) -> "Airlight":
+    """The airlight of a merged profile: as given, or derived for its assembly when an
+    uncalibrated profile leaves the numbers out."""
+    a = data["airlight"]
+    given = [k for k in _NUMBERS if k in a]
+    if a["calibrated"]:
+        for key in (*_NUMBERS, "source"):
+            if key not in a:
+                raise ProfileError(f"{path}: missing key 'airlight.{key}' (a calibrated tile "
+                                   "gives its measured A, sigma_per_mm, beta_per_mm and their source)")
+    elif given:
+        for key in _NUMBERS:
+            if key not in a:
+                raise ProfileError(f"{path}: missing key 'airlight.{key}' (an uncalibrated tile gives "
+                                   "A, sigma_per_mm and beta_per_mm together, or none of them to have "
+                                   "them derived from its assembly)")
+        if "source" not in a:
+            raise ProfileError(f"{path}: missing key 'airlight.source' (say where the airlight "
+                               "numbers given by hand come from)")
+    elif "source" in a:
+        raise ProfileError(f"{path}: 'airlight.source' is given without A, sigma_per_mm and "
+                           "beta_per_mm: derived numbers name their own source; leave it out or "
+                           "give the numbers too")
+    if given or a["calibrated"]:
+        return Airlight(A=_rgb3(a["A"]), sigma_per_mm=_rgb3(a["sigma_per_mm"]),
+                        beta_per_mm=_rgb3(a["beta_per_mm"]), calibrated=a["calibrated"],
+                        source=a["source"])
+    g = data["geometry"]
+    spacing = float(g["thickness_mm"]) + float(data["film"]["thickness_mm"])
+    nominal = _nominal(assembly, float(data["optics"]["refractive_index"]), spacing, film)
+    grey = lambda v: (float(v),) * 3  # noqa: E731
+    return Airlight(A=grey(nominal.A), sigma_per_mm=grey(nominal.sigma_per_mm),
+                    beta_per_mm=grey(nominal.beta_per_mm), calibrated=False, source=nominal.source)
+
+
 def _rgb3(v: list[float]) -> RGB:
     return (float(v[0]), float(v[1]), float(v[2]))
 
 
 def _load_path(path: Path) -> TileProfile:
     path = path.resolve()
-    data, origin, sources = load_merged(path, _SPEC, tile_search_path())
+    data, origin, sources = load_merged(path, _SPEC, tile_search_path(), _OPTIONAL)
     _check_margin(data, origin, path)
-    g, a = data["geometry"], data["airlight"]
+    assembly, mounting = _check_assembly(data, origin, sources, path)
+    g = data["geometry"]
     return TileProfile(
         id=data["id"], name=data["name"],
         width_mm=float(g["width_mm"]), height_mm=float(g["height_mm"]),
@@ -154,10 +245,9 @@ def _load_path(path: Path) -> TileProfile:
         refractive_index=float(data["optics"]["refractive_index"]),
         film_thickness_mm=float(data["film"]["thickness_mm"]),
         cost_per_tile=float(data["cost"]["per_tile"]), currency=data["cost"]["currency"],
-        airlight=Airlight(A=_rgb3(a["A"]), sigma_per_mm=_rgb3(a["sigma_per_mm"]),
-                          beta_per_mm=_rgb3(a["beta_per_mm"]), calibrated=a["calibrated"],
-                          source=a["source"]),
-        path=str(path), sha256=sources[0][1], inherited=tuple(sources[1:]))
+        airlight=_airlight(data, path, assembly, mounting),
+        path=str(path), sha256=sources[0][1], inherited=tuple(sources[1:]),
+        assembly=assembly, film_mounting=mounting)
 
 
 # --- public lookup ------------------------------------------------------------------------------

@@ -51,6 +51,7 @@ Pure numpy; no I/O. :func:`nominal_airlight` is what the tile loader calls.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -187,6 +188,16 @@ class LayerOptics:
     immersed: bool
 
 
+@functools.lru_cache(maxsize=4)
+def _gauss_legendre(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Legendre nodes and weights on [-1, 1], computed once (numpy's eigen-solve of a
+    256 x 256 matrix is slow when BLAS threads compete for a busy machine)."""
+    x, w = np.polynomial.legendre.leggauss(n)
+    x.setflags(write=False)
+    w.setflags(write=False)
+    return x, w
+
+
 def layer_optics(assembly: Assembly, k: int, theta_deg: float = 0.0) -> LayerOptics:
     """The faces in front of layer k, seen at ``theta_deg`` inside the medium (see the module
     docstring)."""
@@ -197,7 +208,7 @@ def layer_optics(assembly: Assembly, k: int, theta_deg: float = 0.0) -> LayerOpt
         raise ValueError(f"{theta_deg} deg inside the medium is beyond its critical angle")
     cos_view = math.sqrt(1.0 - sin_air * sin_air)
     t_view = float(_pile_transmittance(assembly, k, np.array([cos_view]))[0])
-    x, w = np.polynomial.legendre.leggauss(_QUADRATURE)
+    x, w = _gauss_legendre(_QUADRATURE)
     mu = 0.5 * (x + 1.0)  # cos theta in (0, 1); cosine-weighted hemisphere: 2 mu d mu
     t_in = float(np.sum(0.5 * w * 2.0 * mu * _pile_transmittance(assembly, k, mu)))
     immersed = assembly.kind == "laminated"

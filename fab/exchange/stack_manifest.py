@@ -51,6 +51,11 @@ _TILE_NUMBERS = {"width_mm": (0.0, 1e4), "height_mm": (0.0, 1e4), "thickness_mm"
                  "refractive_index": (1.0, 3.0)}
 #: The airlight triples and their bounds: A in [0, 1], the coefficients per mm.
 _AIRLIGHT = {"A": (0.0, 1.0), "sigma_per_mm": (0.0, 1e3), "beta_per_mm": (0.0, 1e3)}
+#: How a tile record's stack is assembled (the tile loader's values), and its film held.
+_ASSEMBLIES = ("air-gap", "laminated")
+_FILM_MOUNTINGS = ("loose", "bonded")
+#: The surround a surface stack was computed for (``steps.surround``): what ``--surround`` takes.
+SURROUND_RANGE = (0.0, 10.0)
 
 
 class ManifestError(ValueError):
@@ -171,6 +176,18 @@ def _check_tile(tile: Any) -> None:
                 _numbers(air[key], f"tile.airlight.{key}", 3, lo, hi)
         if "calibrated" in air and not isinstance(air["calibrated"], bool):
             raise _fail("tile.airlight.calibrated", "true or false", air["calibrated"])
+    if "assembly" in tile and tile["assembly"] not in _ASSEMBLIES:
+        raise _fail("tile.assembly", " or ".join(map(repr, _ASSEMBLIES)), tile["assembly"])
+    if "film_mounting" in tile and tile["film_mounting"] is not None \
+            and tile["film_mounting"] not in _FILM_MOUNTINGS:
+        raise _fail("tile.film_mounting", " or ".join(map(repr, _FILM_MOUNTINGS)) + " or null",
+                    tile["film_mounting"])
+
+
+def _check_steps(steps: Any) -> None:
+    steps = _object(steps, "steps")
+    if "surround" in steps:
+        _number(steps["surround"], "steps.surround", *SURROUND_RANGE)
 
 
 def _check_source(source: Any) -> None:
@@ -263,5 +280,5 @@ def check_manifest(data: Any) -> list[LayerEntry]:
     _check_tile(data["tile"])
     _matrix(data["model_to_stack"], "model_to_stack")
     _check_source(data["source"])
-    _object(data["steps"], "steps")
+    _check_steps(data["steps"])
     return _check_layers(data["layers"])

@@ -50,12 +50,16 @@ class PageStack:
     tile : dict
         At least ``id``; ``refractive_index`` and ``name`` when known.
     airlight : dict or None
-        ``A``, ``sigma_per_mm``, ``beta_per_mm`` (3 each) of the medium.
+        ``A``, ``sigma_per_mm``, ``beta_per_mm`` (3 each) of the medium, as the look uses it (the
+        tile's airlight scaled to the room's surround).
     lit : (L, lh, lw) float or None
         Lit fraction of each layer (surfaces), including any inter-reflection fill.
     light, background : (3,) float
         Room light and background albedo, linear RGB.
     title : str
+    medium : str
+        What the look assumes of the medium (the stack's assembly and the surround), shown in the
+        page's info line; empty: nothing shown.
     """
 
     kind: str
@@ -69,6 +73,7 @@ class PageStack:
     light: tuple = (1.0, 1.0, 1.0)
     background: tuple = (0.0, 0.0, 0.0)
     title: str = "multilayer stack"
+    medium: str = ""
 
 
 def png_data_uri(image: np.ndarray) -> str:
@@ -146,6 +151,7 @@ def build_page(stack: PageStack, mesh=None) -> str:
         "tile": {"id": str(stack.tile.get("id", "")), "name": str(stack.tile.get("name", "")),
                  "refractive_index": float(stack.tile.get("refractive_index") or 1.5)},
         "airlight": stack.airlight,
+        "medium": str(stack.medium or ""),
         "light": [float(v) for v in stack.light], "background": [float(v) for v in stack.background],
         "layers": [png_data_uri(np.asarray(im, np.uint8)) for im in stack.layers],
         "lit": lit,

@@ -508,7 +508,7 @@
     document.body.classList.toggle("bare", !view.ui || view.face);
     readout.textContent = `inside ${view.thetaIn.toFixed(1)}\u00b0, outside ${thetaOut().toFixed(1)}\u00b0, ` +
       `phi ${view.phi.toFixed(0)}\u00b0 | ${L} layers, ${spacing.toFixed(3)} mm apart, ` +
-      `cone ${thetaMax.toFixed(1)}\u00b0 inside | ${data.tile.id}`;
+      `cone ${thetaMax.toFixed(1)}\u00b0 inside | ${data.tile.id}` + (data.medium ? ` | ${data.medium}` : "");
     for (const el of panel.querySelectorAll("[data-mode]")) el.classList.toggle("on", el.dataset.mode === view.mode);
     const meshBox = document.getElementById("mesh"), overlayBox = document.getElementById("overlay");
     meshBox.checked = !!view.mesh; meshBox.disabled = !mesh;

@@ -228,9 +228,11 @@ def test_apply_then_compute_uses_the_calibration(fitted, tmp_path, spot_path, ca
 
     _, out = fitted
     cal = tomllib.loads((out / "calibration.toml").read_text())["model"]
+    shipped = load_tile(TILE).airlight  # nominal: derived from Fresnel for the tile's assembly
     assert main(["calibrate", "apply", str(out / "calibration.toml"), "--tile", TILE]) == 0
     shown = capsys.readouterr().out
-    assert "old" in shown and "new" in shown and "0.04570" in shown  # the shipped sigma, as old
+    assert "old" in shown and "new" in shown
+    assert f"{shipped.sigma_per_mm[0]:.5f}" in shown  # the shipped sigma, as old
     tile = load_tile(TILE)
     assert tile.path == str((user_profile_dir() / "tiles" / f"{TILE}.toml").resolve())
     assert tile.airlight.calibrated is True

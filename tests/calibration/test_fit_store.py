@@ -283,3 +283,24 @@ def test_fit_plot_labels_its_axes_and_has_a_key(fitted):
     assert _count(dark, _text_mask(f"{8 * SPACING:.1f}")) >= 3       # 26.4 mm, once per panel
     assert _count(dark, _text_mask("depth in mm")) >= 3
     assert _count(dark, _text_mask("held-out patch")) == 1
+
+
+def test_a_calibrated_laminated_tile_stays_laminated(tmp_path, fitted):
+    """The override inherits the shipped laminated file, which inherits borosilicate-4in: the
+    measured numbers replace the derived ones, the assembly is kept."""
+    from calibration.store import apply_calibration
+    from profiles import load_tile
+
+    fit = fitted[0]
+    shipped = load_tile("borosilicate-4in-laminated")
+    old, new, written = apply_calibration(_write(tmp_path, fit, tile="borosilicate-4in-laminated"),
+                                          "borosilicate-4in-laminated")
+    assert old == shipped.airlight and not old.calibrated and old.source.startswith("nominal")
+    tile = load_tile("borosilicate-4in-laminated")
+    assert tile.path == str(written.resolve()) and tile.airlight == new and new.calibrated
+    np.testing.assert_allclose(tile.airlight.sigma_per_mm, fit.sigma_per_mm, rtol=1e-12)
+    assert (tile.assembly, tile.film_mounting) == ("laminated", "bonded")
+    assert tile.to_manifest()["assembly"] == "laminated"
+    assert tile.layer_spacing_mm == shipped.layer_spacing_mm
+    # the air-gap tile it is printed like is untouched
+    assert load_tile("borosilicate-4in").airlight.calibrated is False

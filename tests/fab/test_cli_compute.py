@@ -139,3 +139,76 @@ def test_a_view_written_with_a_leading_dash_is_the_view(tmp_path, spot_path, vie
     assert main(["compute", str(spot_path), "--out", str(out), "--layers", "3", "--resolution", "48",
                  "--view", view, "--quiet"]) == 0
     assert json.loads((out / "stack.json").read_text())["steps"]["view"] == view
+
+
+# --- the medium as it is built: the tile's assembly and the room's surround ----------------------
+
+def test_compute_records_the_surround_and_the_assembly(tmp_path, spot_path):
+    from profiles import load_tile
+
+    out = tmp_path / "lam"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "3", "--resolution", "48",
+                 "--tile", "borosilicate-4in-laminated", "--surround", "0.4", "--quiet"]) == 0
+    data = json.loads((out / "stack.json").read_text())
+    tile = load_tile("borosilicate-4in-laminated")
+    assert data["steps"]["surround"] == 0.4
+    assert data["tile"]["assembly"] == "laminated" and data["tile"]["film_mounting"] == "bonded"
+    assert data["tile"]["airlight"]["A"] == list(tile.airlight.A)          # the tile's own record
+    np.testing.assert_allclose(data["steps"]["absorption"]["A"], 0.4 * np.array(tile.airlight.A))
+    np.testing.assert_allclose(data["steps"]["absorption"]["sigma_per_mm"], tile.airlight.sigma_per_mm)
+    default = tmp_path / "default"
+    assert main(["compute", str(spot_path), "--out", str(default), "--layers", "3", "--resolution", "48",
+                 "--quiet"]) == 0
+    data = json.loads((default / "stack.json").read_text())
+    assert data["steps"]["surround"] == 1.0 and data["tile"]["assembly"] == "air-gap"
+    assert data["tile"]["film_mounting"] == "loose"
+
+
+def _refused_in_one_line(capsys, argv, out, needle):
+    """``multilayer ARGV``: exit 2 (argparse's or the command's), one line naming ``needle``, no
+    traceback, nothing written."""
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert code == 2 and len(lines) == 1 and needle in lines[0], err
+    assert "Traceback" not in err
+    assert not out.exists() and not [p for p in os.listdir(out.parent) if p.startswith(".out")]
+    return lines[0]
+
+
+@pytest.mark.parametrize("value", ["-1", "10.01", "nan", "inf", "-inf", "dim", "1,1,1", ""])
+def test_a_bad_surround_is_refused_in_one_line(tmp_path, spot_path, capsys, value):
+    out = tmp_path / "out"
+    _refused_in_one_line(capsys, ["compute", str(spot_path), "--out", str(out), f"--surround={value}",
+                                  "--resolution", "32", "--quiet"], out, "--surround")
+
+
+def test_the_surround_is_a_mesh_option(tmp_path, capsys):
+    from testdata import ROOT
+
+    out = tmp_path / "out"
+    line = _refused_in_one_line(capsys, ["compute", str(ROOT / "examples" / "emri" / "emri_small.dcm"),
+                                         "--out", str(out), "--surround", "0.5", "--quiet"], out, "--surround")
+    assert "mesh options" in line
+
+
+@pytest.mark.parametrize("edit, key", [
+    (lambda t: t.replace('assembly = "air-gap"', 'assembly = "airgap"'), "'assembly'"),
+    (lambda t: t.replace('assembly = "air-gap"', 'assembly = "laminated"'), "'film.mounting'"),
+    (lambda t: t.replace('mounting = "loose"', 'mounting = "lose"'), "'film.mounting'"),
+    (lambda t: t.replace('mounting = "loose"', 'mountin = "loose"'), "'film.mountin'"),
+    (lambda t: t.replace('assembly = "air-gap"', 'assembley = "air-gap"'), "'assembley'"),
+])
+def test_assembly_typos_in_a_tile_file_are_refused_in_one_line(tmp_path, spot_path, capsys, edit, key):
+    from profiles import load_tile
+
+    text = open(load_tile("borosilicate-4in").path, encoding="utf-8").read()
+    bad = tmp_path / "boro-typo.toml"
+    bad.write_text(edit(text).replace('id = "borosilicate-4in"', 'id = "boro-typo"'), encoding="utf-8")
+    out = tmp_path / "out"
+    line = _refused_in_one_line(capsys, ["compute", str(spot_path), "--tile", str(bad), "--out", str(out),
+                                         "--resolution", "32", "--quiet"], out, str(bad))
+    assert key in line

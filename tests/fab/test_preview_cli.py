@@ -35,11 +35,20 @@ def run_cli(argv):
     return args.func(args)
 
 
-def expected_sheet(n_views, n_rows, h=H, w=W):
+def expected_sheet(n_views, n_rows, h=H, w=W, header_lines=0):
     """Sheet size from the layout documented in fab.preview (thumbnails unscaled here)."""
     col = max(w, preview.MIN_COL_W)
-    return (preview.PAD + n_rows * (h + preview.PAD) + preview.CAPTION_LINES * preview.LINE_H
+    top = header_lines * preview.LINE_H + preview.PAD if header_lines else 0
+    return (top + preview.PAD + n_rows * (h + preview.PAD) + preview.CAPTION_LINES * preview.LINE_H
             + preview.PAD, preview.LABEL_W + n_views * (col + preview.PAD) + preview.PAD)
+
+
+def assert_sheet_with_header(image, n_views, n_rows, h=H, w=W):
+    """The preview's sheet: the layout plus a header of one line or more (what the look assumes)."""
+    bare_h, bare_w = expected_sheet(n_views, n_rows, h, w)
+    extra = image.height - bare_h - preview.PAD
+    assert image.width == bare_w
+    assert extra >= preview.LINE_H and extra % preview.LINE_H == 0, (image.size, bare_h)
 
 
 def test_parse_views_and_names():
@@ -69,7 +78,7 @@ def test_preview_without_mesh(tmp_path, capsys):
     assert "stack only" in captured.err
     assert "view_t30_p090" in captured.out
     with Image.open(out_dir / "contact_sheet.png") as im:
-        assert (im.height, im.width) == expected_sheet(9, 2)  # look, printed
+        assert_sheet_with_header(im, 9, 2)  # look, printed
     scores = json.loads((out_dir / "scores.json").read_text())
     assert scores["mesh"] is None and len(scores["views"]) == 9
     straight = np.asarray(Image.open(out_dir / "view_t00_p000_printed.png"))
@@ -88,7 +97,7 @@ def test_preview_views_and_out_options(tmp_path):
         assert (out / name).is_file()
     assert not (folder / "preview").exists()
     with Image.open(out / "contact_sheet.png") as im:
-        assert (im.height, im.width) == expected_sheet(2, 2)
+        assert_sheet_with_header(im, 2, 2)
 
 
 def test_contact_sheet_downscales_large_stacks():
@@ -96,6 +105,13 @@ def test_contact_sheet_downscales_large_stacks():
     sheet = preview.contact_sheet(cells, ["a", "b", "c"], [["x"], ["y"]], thumb_max=256)
     assert sheet.shape[:2] == expected_sheet(2, 3, h=200, w=100)  # factor ceil(600 / 256) = 3
     assert sheet.shape[:2] == preview.sheet_size(600, 300, 2, 3, 256)
+    # a header adds its lines above the grid, wrapped to the sheet's width; the grid is unchanged
+    with_header = preview.contact_sheet(cells, ["a", "b", "c"], [["x"], ["y"]], thumb_max=256,
+                                        header=["short", "a long line " * 12])
+    assert with_header.shape[1] == sheet.shape[1]
+    lines = (with_header.shape[0] - sheet.shape[0] - preview.PAD) // preview.LINE_H
+    assert lines >= 3 and with_header.shape[:2] == preview.sheet_size(600, 300, 2, 3, 256, lines)
+    np.testing.assert_array_equal(with_header[-sheet.shape[0] + preview.PAD:], sheet[preview.PAD:])
 
 
 def test_overlay_marks_survive_reduction():
@@ -133,7 +149,7 @@ def test_preview_with_mesh(tmp_path, capsys):
     assert run_cli([str(folder)]) == 0
     out_dir = folder / "preview"
     with Image.open(out_dir / "contact_sheet.png") as im:
-        assert (im.height, im.width) == expected_sheet(9, 4)  # mesh, look, printed, defects
+        assert_sheet_with_header(im, 9, 4)  # mesh, look, printed, defects
     assert (out_dir / "view_t40_p180_mesh.png").is_file()
     scores = json.loads((out_dir / "scores.json").read_text())
     assert scores["mesh"].endswith("quad.obj")
@@ -145,7 +161,14 @@ def test_preview_with_mesh(tmp_path, capsys):
     # printed colour lit by the whole cone, so adapting changes nothing and both match the mesh
     straight = scores["views"][0]
     assert straight["look"]["raw_mean"] == pytest.approx(straight["delta_e_mean"], abs=0.05)
-    assert "adapted" in capsys.readouterr().out
+    # one flat colour against the grey the colourless quad renders as: a gain per channel alone
+    # already maps the one onto the other
+    assert straight["look"]["von_kries_mean"] < 0.1 and straight["look"]["adapted_mean"] < 0.1
+    # a flat rectangle has no lightness spread to keep: contrast kept is not a number (null)
+    assert straight["look"]["contrast_kept"] is None
+    out = capsys.readouterr().out
+    assert "adapted" in out and "vKries" in out and "kept" in out and "SSIM" in out
+    assert max(len(line) for line in out.splitlines()[:-1]) <= 120  # the table, not the last line
 
 
 AIRLIGHT = {"A": [0.5, 0.4, 0.3], "sigma_per_mm": [0.05, 0.05, 0.05], "beta_per_mm": [0.04, 0.05, 0.06]}
@@ -239,3 +262,132 @@ def test_reducing_area_averaged_layers_by_two_is_averaging_the_print_by_four():
     np.testing.assert_allclose(twice.colour * twice.alpha[..., None], direct.colour * direct.alpha[..., None],
                                atol=1e-5)
     assert twice.pitch_mm == pytest.approx(direct.pitch_mm) and twice.factor == pytest.approx(4.0)
+
+
+# --- the medium the look assumes: the assembly and the room's surround ---------------------------
+
+def test_the_surround_scales_the_airlight_the_stack_was_computed_for(tmp_path, capsys):
+    """The look behind the stack is exp(-sigma d) + S A (1 - exp(-beta d)): S from the stack's
+    steps.surround unless --surround says otherwise; the summary, scores.json, the sheet and
+    the page say which."""
+    from fab.colour import linear_to_srgb
+
+    stack = make_stack(source_file="missing.obj")
+    stack.tile = {"id": "test", "airlight": AIRLIGHT, "refractive_index": 1.5, "assembly": "air-gap",
+                  "film_mounting": "loose"}
+    stack.steps = {"surround": 0.25}
+    folder = write_stack(stack, tmp_path / "stk")
+    A, s, b = (np.array(AIRLIGHT[k]) for k in ("A", "sigma_per_mm", "beta_per_mm"))
+    for argv, surround, origin in (([], 0.25, "stack"), (["--surround", "3"], 3.0, "--surround")):
+        assert run_cli([str(folder), "--views", "0,0", "--background", "white", *argv]) == 0
+        out = capsys.readouterr().out
+        look = np.asarray(Image.open(folder / "preview" / "view_t00_p000_look.png")).astype(float)
+        behind = np.exp(-s * 4.0) + surround * A * (1 - np.exp(-b * 4.0))
+        np.testing.assert_allclose(look[0, 0, :3], 255 * linear_to_srgb(np.minimum(behind, 1.0)), atol=1.0)
+        scores = json.loads((folder / "preview" / "scores.json").read_text())
+        assert scores["look"]["surround"] == surround and scores["look"]["surround_from"] == origin
+        assert scores["look"]["assembly"] == "air-gap" and scores["look"]["film_mounting"] == "loose"
+        np.testing.assert_allclose(scores["look"]["airlight"]["A"], surround * A)
+        first = out.splitlines()[0]
+        assert "air-gap, loose film" in first and f"surround {surround:g}" in first
+        page = (folder / "preview" / "stack.html").read_text()
+        data = json.loads(page.split('id="stack-data">', 1)[1].split("</script>", 1)[0].replace("<\\/", "</"))
+        np.testing.assert_allclose(data["airlight"]["A"], surround * A)  # the shader's airlight
+        assert f"surround {surround:g}" in data["medium"] and "air-gap" in data["medium"]
+        assert "data.medium" in page  # the info line shows it
+
+
+def test_a_stack_without_a_medium_has_nothing_to_scale(tmp_path, capsys):
+    folder = write_stack(make_stack(source_file="missing.obj"), tmp_path / "stk")
+    assert run_cli([str(folder), "--views", "0,0", "--surround", "2"]) == 0
+    captured = capsys.readouterr()
+    assert "nothing to scale" in captured.err
+    scores = json.loads((folder / "preview" / "scores.json").read_text())
+    assert scores["look"]["airlight"] is None and scores["look"]["assembly"] is None
+    assert "clear glass" in captured.out.splitlines()[0]
+
+
+@pytest.mark.parametrize("value", ["-0.5", "10.5", "nan", "inf", "bright", ""])
+def test_a_bad_surround_is_one_line_and_nothing_is_written(tmp_path, capsys, value):
+    from commands import main
+
+    folder = write_stack(make_stack(), tmp_path / "stk")
+    with pytest.raises(SystemExit) as exc:
+        main(["preview", str(folder), f"--surround={value}"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    lines = [line for line in err.splitlines() if line.strip()]
+    assert len(lines) == 1 and "--surround" in lines[0] and "Traceback" not in err, err
+    assert not (folder / "preview").exists()
+
+
+@pytest.mark.parametrize("value", ['"loud"', "50", "-1"])
+def test_a_damaged_recorded_surround_is_refused_in_one_line(tmp_path, capsys, value):
+    folder = write_stack(make_stack(), tmp_path / "stk")
+    manifest = json.loads((folder / "stack.json").read_text())
+    manifest["steps"]["surround"] = json.loads(value)
+    (folder / "stack.json").write_text(json.dumps(manifest))
+    assert run_cli([str(folder)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "steps.surround" in err[0] and str(folder) in err[0]
+    assert not (folder / "preview").exists()
+
+
+# --- the judge on a real stack: contrast kept, SSIM of lightness, von Kries ----------------------
+
+@pytest.fixture(scope="module")
+def spot_stack(tmp_path_factory, spot_path):
+    """Spot, 5 layers, 96 px, printed as its albedo (no corrections), on borosilicate-4in."""
+    from commands import main
+
+    out = tmp_path_factory.mktemp("spot") / "stk"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "5", "--resolution", "96",
+                 "--view", "+x", "--quiet", "--no-shadow-correction", "--no-absorption"]) == 0
+    return out
+
+
+def _scores(folder, capsys, *extra):
+    assert run_cli([str(folder), "--views", "0,0;30,90", "--quiet", "--no-html", *extra]) == 0
+    capsys.readouterr()
+    return json.loads((folder / "preview" / "scores.json").read_text())
+
+
+def test_the_judge_reports_contrast_ssim_and_von_kries(spot_stack, capsys):
+    from fab.appearance.judge import ADAPTATIONS
+
+    scores = _scores(spot_stack, capsys)
+    assert scores["look"]["adaptations"]["adapted"] == ADAPTATIONS["adapted"]
+    assert scores["look"]["adaptations"]["von_kries"] == ADAPTATIONS["von_kries"]
+    of = scores["look"]["adaptation_of"]
+    assert of["adapted_mean"] == "adapted" and of["von_kries_mean"] == "von_kries"
+    assert of["contrast_kept"] == of["ssim_lightness"] == of["raw_mean"] == "none"
+    assert set(of) <= set(scores["look"]["adaptations"]) | set(scores["views"][0]["look"])
+    assert all(v in scores["look"]["adaptations"] for v in of.values())
+    assert scores["look"]["assembly"] == "air-gap" and scores["look"]["surround"] == 1.0
+    for view in scores["views"]:
+        look = view["look"]
+        assert 0.0 < look["contrast_kept"] < 1.5
+        assert look["contrast_kept"] == pytest.approx(look["contrast_look"] / look["contrast_albedo"])
+        assert 0.0 < look["ssim_lightness"] <= 1.0
+        # both adaptations are least squares in linear RGB, not in CIEDE2000: neither need win
+        assert 0.0 <= look["von_kries_mean"] <= look["von_kries_p95"] < 100.0
+        assert len(look["von_kries_gain"]) == 3 and all(g > 0 for g in look["von_kries_gain"])
+
+
+def test_a_mid_grey_stack_keeps_far_less_contrast(spot_stack, tmp_path, capsys):
+    """The same stack with every layer printed mid grey (coverage kept): no object contrast."""
+    import shutil
+
+    real = _scores(spot_stack, capsys)
+    grey = tmp_path / "grey"
+    shutil.copytree(spot_stack, grey, ignore=shutil.ignore_patterns("preview"))
+    for path in sorted(grey.glob("layer_*.png")):
+        rgba = np.asarray(Image.open(path)).copy()
+        rgba[..., :3] = 128
+        Image.fromarray(rgba).save(path)
+    manifest = json.loads((grey / "stack.json").read_text())
+    flat = _scores(grey, capsys, "--mesh", manifest["source"]["file"])
+    for r, g in zip(real["views"], flat["views"]):
+        assert r["look"]["contrast_kept"] > 0.4
+        assert g["look"]["contrast_kept"] < 0.5 * r["look"]["contrast_kept"]
+        assert g["look"]["ssim_lightness"] < r["look"]["ssim_lightness"]

@@ -75,7 +75,8 @@ def test_manifest():
     assert m["schema"] == 1 and m["id"] == "alps-md5500" and "path" not in m
     assert m["sha256"] == hashlib.sha256(ALPS.read_bytes()).hexdigest()
     assert m["colour_inks"] == ["cyan", "magenta", "yellow"] and m["passes_per_tile"] == 4
-    assert m["tile_seconds"] == {"borosilicate-4in": 30.0, "polycarbonate-6in": 120.0}
+    assert m["tile_seconds"] == {"borosilicate-4in": 30.0, "borosilicate-4in-laminated": 30.0,
+                                 "polycarbonate-6in": 120.0}
 
 
 def test_estimate_seconds():

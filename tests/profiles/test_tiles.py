@@ -1,4 +1,5 @@
-"""Tests for the tile profiles: every shipped file, the loader's errors, and user overrides."""
+"""Tests for the tile profiles: every shipped file, the loader's errors, user overrides, and the
+nominal airlight derived from the way the stack is assembled."""
 
 from __future__ import annotations
 
@@ -8,6 +9,7 @@ import math
 import tomllib
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from profiles import ProfileError, TileProfile, list_tiles, load_tile, tile_search_path
@@ -15,7 +17,12 @@ from profiles.loader import user_profile_dir
 
 SHIPPED = Path(str(importlib.resources.files("profiles") / "tiles"))
 SHIPPED_FILES = sorted(p for p in SHIPPED.glob("*.toml") if not p.name.startswith("_"))
-EXPECTED_IDS = {"borosilicate-4in", "polycarbonate-6in", "leadfree-glass-6in", "acrylic-100mm"}
+EXPECTED_IDS = {"borosilicate-4in", "borosilicate-4in-laminated", "polycarbonate-6in",
+                "leadfree-glass-6in", "acrylic-100mm"}
+#: How each shipped tile is assembled: (assembly, film mounting).
+ASSEMBLED = {"borosilicate-4in": ("air-gap", "loose"), "borosilicate-4in-laminated": ("laminated", "bonded"),
+             "polycarbonate-6in": ("air-gap", "loose"), "leadfree-glass-6in": ("air-gap", None),
+             "acrylic-100mm": ("air-gap", None)}
 
 GOOD = """\
 schema = 1
@@ -65,7 +72,7 @@ def error_of(path_or_id) -> str:
 
 # --- every shipped file ------------------------------------------------------------------------
 
-def test_all_four_tiles_are_shipped():
+def test_the_shipped_tiles():
     assert {p.stem for p in SHIPPED_FILES} == EXPECTED_IDS
     assert {t.id for t in list_tiles()} == EXPECTED_IDS
 
@@ -84,29 +91,71 @@ def test_shipped_file_loads(path):
 
 @pytest.mark.parametrize("path", SHIPPED_FILES, ids=lambda p: p.stem)
 def test_shipped_file_layout_is_exact(path):
-    """Other code may read the raw tables: keep exactly the documented layout."""
+    """Other code may read the raw tables: keep exactly the documented layout. The nominal
+    airlight numbers are not in the files: the loader derives them."""
     data = tomllib.loads(path.read_text(encoding="utf-8"))
-    assert set(data) == {"schema", "id", "name", "geometry", "optics", "film", "cost", "airlight"}
     assert data["schema"] == 1
+    assert data["airlight"] == {"calibrated": False}
+    if "inherits" in data:  # the laminated variant: the 4 in tile, bonded
+        assert path.stem == "borosilicate-4in-laminated" and data["inherits"] == "borosilicate-4in"
+        assert set(data) == {"schema", "id", "inherits", "name", "assembly", "film", "airlight"}
+        assert data["assembly"] == "laminated" and data["film"] == {"mounting": "bonded"}
+        return
+    assert set(data) == {"schema", "id", "name", "assembly", "geometry", "optics", "film", "cost",
+                         "airlight"}
     assert set(data["geometry"]) == {"width_mm", "height_mm", "thickness_mm", "margin_mm"}
-    assert set(data["airlight"]) == {"calibrated", "A", "sigma_per_mm", "beta_per_mm", "source"}
+    assert set(data["film"]) == ({"thickness_mm", "mounting"} if data["film"]["thickness_mm"] > 0
+                                 else {"thickness_mm"})
 
 
 @pytest.mark.parametrize("path", SHIPPED_FILES, ids=lambda p: p.stem)
-def test_nominal_airlight_follows_fresnel(path):
-    """sigma = -ln(T)/(thickness + film), T = (1-R)^2 per tile, times acetate's if there is film."""
+def test_derived_airlight_is_the_nominal_medium_of_its_assembly(path):
+    """Every shipped tile is uncalibrated: its numbers are nominal_airlight of its own assembly,
+    grey, with that derivation's source."""
+    from profiles.nominal_medium import Assembly, nominal_airlight
+
     tile = load_tile(path)
+    assert (tile.assembly, tile.film_mounting) == ASSEMBLED[path.stem]
+    want = nominal_airlight(Assembly(tile.assembly, tile.refractive_index, tile.layer_spacing_mm,
+                                     tile.film_mounting, 1.48))
     a = tile.airlight
-    assert a.calibrated is False and a.source.startswith("nominal")
+    assert a.calibrated is False and a.source == want.source and a.source.startswith("nominal")
+    assert a.A == (want.A,) * 3
+    assert a.sigma_per_mm == (want.sigma_per_mm,) * 3
+    assert a.beta_per_mm == (want.beta_per_mm,) * 3
 
-    def fresnel(n: float) -> float:
-        return (1 - ((n - 1) / (n + 1)) ** 2) ** 2
 
-    t = fresnel(tile.refractive_index) * (fresnel(1.48) if tile.film_thickness_mm > 0 else 1.0)
-    sigma = -math.log(t) / (tile.thickness_mm + tile.film_thickness_mm)
-    assert a.sigma_per_mm == pytest.approx((sigma,) * 3, rel=1e-3)
-    assert a.beta_per_mm == a.sigma_per_mm
-    assert a.A == (0.5, 0.5, 0.5)
+def _veil_and_transmittance(tile, layer: int) -> tuple[float, float]:
+    """Straight on, from the tile's airlight model: the veil A (1 - exp(-beta d)) over black ink
+    and the transmittance exp(-sigma d) of layer ``layer`` (d = layer spacings)."""
+    a, d = tile.airlight, layer * tile.layer_spacing_mm
+    return a.A[0] * (1 - math.exp(-a.beta_per_mm[0] * d)), math.exp(-a.sigma_per_mm[0] * d)
+
+
+def test_the_derived_media_order_as_their_faces_do():
+    """Layer 8 of a loose-film air-gap stack is behind 32 faces, of a bare air-gap stack 16, of a
+    laminated one 1: the veils follow (Stokes: 32 faces of ~3.6% reflect ~54%, 16 ~37%)."""
+    boro, lam = load_tile("borosilicate-4in"), load_tile("borosilicate-4in-laminated")
+    acr = load_tile("acrylic-100mm")
+    veil_boro, t_boro = _veil_and_transmittance(boro, 8)
+    veil_acr, t_acr = _veil_and_transmittance(acr, 8)
+    veil_lam, t_lam = _veil_and_transmittance(lam, 8)
+    assert 0.45 < veil_boro < 0.65 and 0.28 < veil_acr < 0.45
+    assert veil_lam < 0.05 and t_lam > 0.95
+    assert veil_lam < veil_acr < veil_boro and t_boro < t_acr < t_lam
+
+
+def test_the_laminated_tile_is_the_4in_tile_bonded():
+    boro, lam = load_tile("borosilicate-4in"), load_tile("borosilicate-4in-laminated")
+    assert (lam.assembly, lam.film_mounting) == ("laminated", "bonded")
+    for key in ("width_mm", "height_mm", "thickness_mm", "margin_mm", "refractive_index",
+                "film_thickness_mm", "cost_per_tile", "currency"):
+        assert getattr(lam, key) == getattr(boro, key), key
+    assert [Path(p).name for p, _ in lam.inherited] == ["borosilicate-4in.toml"]
+    veil, _ = _veil_and_transmittance(lam, 8)
+    assert veil < 0.05  # the front face alone: ((n-1)/(n+1))^2 ~ 3.6%
+    m = lam.to_manifest()
+    assert m["assembly"] == "laminated" and m["film_mounting"] == "bonded"
 
 
 def test_paper_numbers():
@@ -134,8 +183,11 @@ def test_manifest_hashes_the_file_bytes():
     tile = load_tile("acrylic-100mm")
     m = tile.to_manifest()
     assert m["sha256"] == hashlib.sha256(Path(tile.path).read_bytes()).hexdigest()
-    assert m["id"] == "acrylic-100mm" and m["airlight"]["A"] == [0.5, 0.5, 0.5]
+    assert m["id"] == "acrylic-100mm" and m["airlight"]["A"] == list(tile.airlight.A)
+    assert m["airlight"]["source"] == tile.airlight.source and m["airlight"]["calibrated"] is False
     assert m["critical_angle_deg"] == pytest.approx(tile.critical_angle_deg)
+    assert m["assembly"] == "air-gap" and m["film_mounting"] is None
+    assert load_tile("borosilicate-4in").to_manifest()["film_mounting"] == "loose"
 
 
 # --- lookup --------------------------------------------------------------------------------------
@@ -169,13 +221,68 @@ def test_user_dir_overrides_shipped_id(_empty_user_dir):
     assert {t.id: t.cost_per_tile for t in list_tiles()}["acrylic-100mm"] == 9.5
 
 
+CALIBRATED = ('[airlight]\ncalibrated = true\nA = [0.8, 0.82, 0.85]\nsigma_per_mm = [0.03, 0.031, 0.032]\n'
+              'beta_per_mm = [0.04, 0.041, 0.042]\nsource = "measured"\n')
+
+
 def test_user_override_can_inherit_the_shipped_file(_empty_user_dir):
     write(_empty_user_dir / "tiles", "acrylic-100mm", 'inherits = "acrylic-100mm"\n'
-          'id = "acrylic-100mm"\n[airlight]\ncalibrated = true\nA = [0.8, 0.82, 0.85]\n')
+          'id = "acrylic-100mm"\n' + CALIBRATED)
     tile = load_tile("acrylic-100mm")
     assert tile.airlight.calibrated and tile.airlight.A == (0.8, 0.82, 0.85)
-    assert tile.thickness_mm == 3.0 and tile.airlight.sigma_per_mm[0] == pytest.approx(0.02607)
+    assert tile.airlight.sigma_per_mm == (0.03, 0.031, 0.032) and tile.airlight.source == "measured"
+    assert tile.thickness_mm == 3.0 and tile.assembly == "air-gap"
     assert [Path(p).name for p, _ in tile.inherited] == ["acrylic-100mm.toml"]
+
+
+def test_a_calibrated_tile_gives_all_its_numbers(_empty_user_dir):
+    """The shipped file's numbers are derived, not written: a calibrated override cannot take
+    some of them and derive the rest."""
+    path = write(_empty_user_dir / "tiles", "acrylic-100mm", 'inherits = "acrylic-100mm"\n'
+                 'id = "acrylic-100mm"\n[airlight]\ncalibrated = true\nA = [0.8, 0.82, 0.85]\n')
+    msg = error_of("acrylic-100mm")
+    assert msg.startswith(f"{path.resolve()}: missing key 'airlight.sigma_per_mm'") and "\n" not in msg
+
+
+def test_a_calibrated_override_of_the_laminated_tile_keeps_its_assembly(_empty_user_dir):
+    write(_empty_user_dir / "tiles", "borosilicate-4in-laminated",
+          'schema = 1\nid = "borosilicate-4in-laminated"\ninherits = "borosilicate-4in-laminated"\n' + CALIBRATED)
+    tile = load_tile("borosilicate-4in-laminated")
+    assert tile.airlight.calibrated and tile.airlight.beta_per_mm == (0.04, 0.041, 0.042)
+    assert (tile.assembly, tile.film_mounting) == ("laminated", "bonded")
+    assert tile.to_manifest()["assembly"] == "laminated"
+
+
+@pytest.mark.parametrize("parent, change, want", [
+    ("acrylic-100mm", 'assembly = "laminated"\n', ("laminated", None)),
+    ("borosilicate-4in-laminated", 'assembly = "air-gap"\n', ("air-gap", "bonded")),
+    ("borosilicate-4in", '[film]\nmounting = "bonded"\n', ("air-gap", "bonded")),
+    ("borosilicate-4in", '[geometry]\nthickness_mm = 6.0\n', ("air-gap", "loose")),
+])
+def test_a_child_gets_numbers_derived_for_its_own_assembly(tmp_path, parent, change, want):
+    """The parent's numbers are derived, never inherited as values: a child that changes how
+    the stack is built (or its spacing) gets the numbers of its own build."""
+    from profiles.nominal_medium import Assembly, nominal_airlight
+
+    top = change if not change.startswith("[") else ""
+    table = change if change.startswith("[") else ""
+    path = write(tmp_path, "child", f'schema = 1\nid = "child"\ninherits = "{parent}"\n{top}{table}')
+    tile, base = load_tile(path), load_tile(parent)
+    assert (tile.assembly, tile.film_mounting) == want
+    expect = nominal_airlight(Assembly(*want[:1], tile.refractive_index, tile.layer_spacing_mm, want[1], 1.48))
+    assert tile.airlight.A == (expect.A,) * 3 and tile.airlight.beta_per_mm == (expect.beta_per_mm,) * 3
+    assert tile.airlight.sigma_per_mm == (expect.sigma_per_mm,) * 3
+    assert tile.airlight.A != base.airlight.A
+
+
+def test_an_uncalibrated_tile_may_give_its_own_numbers(tmp_path):
+    """A user's own nominal estimate is used as given, whatever the assembly."""
+    path = write(tmp_path, "own", GOOD.format(id="own").replace('name = "Test tile"\n',
+                                                                'name = "Test tile"\nassembly = "laminated"\n'))
+    tile = load_tile(path)
+    assert tile.airlight.A == (0.5, 0.5, 0.5) and tile.airlight.sigma_per_mm == (0.02,) * 3
+    assert tile.airlight.source == "test" and not tile.airlight.calibrated
+    assert tile.assembly == "laminated" and tile.film_mounting is None
 
 
 def test_abstract_parent_merges_key_by_key(tmp_path):
@@ -276,6 +383,56 @@ def test_bad_value_in_parent_blames_the_parent(tmp_path):
     assert error_of(child).startswith(f"{parent.resolve()}: 'optics.refractive_index'")
 
 
+DERIVED = "\n".join(line for line in GOOD.splitlines()
+                    if not line.startswith(("A =", "sigma_per_mm", "beta_per_mm", "source"))) + "\n"
+WITH_FILM = DERIVED.replace("thickness_mm = 0.0", "thickness_mm = 0.1")
+
+
+@pytest.mark.parametrize("text, key, words", [
+    (DERIVED.replace('name = "Test tile"\n', 'name = "Test tile"\nassembly = "airgap"\n'), "assembly",
+     ["one of 'air-gap', 'laminated'", "got 'airgap'", "did you mean 'air-gap'"]),
+    (DERIVED.replace('name = "Test tile"\n', 'name = "Test tile"\nassembly = "glued"\n'), "assembly",
+     ["one of 'air-gap', 'laminated'", "got 'glued'"]),
+    (DERIVED.replace('name = "Test tile"\n', 'name = "Test tile"\nassembly = 2\n'), "assembly",
+     ["one of 'air-gap', 'laminated'", "got 2"]),
+    (WITH_FILM.replace("thickness_mm = 0.1\n", 'thickness_mm = 0.1\nmounting = "bonder"\n'), "film.mounting",
+     ["one of 'loose', 'bonded'", "got 'bonder'", "did you mean 'bonded'"]),
+    (DERIVED.replace("thickness_mm = 0.0\n", 'thickness_mm = 0.0\nmounting = "loose"\n'), "film.mounting",
+     ["'film.thickness_mm' is 0", "no film"]),
+    (WITH_FILM.replace('name = "Test tile"\n', 'name = "Test tile"\nassembly = "laminated"\n'), "film.mounting",
+     ["'loose' (the default when there is a film)", "laminated stack bonds its films", 'mounting = "bonded"']),
+    (WITH_FILM.replace('name = "Test tile"\n', 'name = "Test tile"\nassembly = "laminated"\n')
+     .replace("thickness_mm = 0.1\n", 'thickness_mm = 0.1\nmounting = "loose"\n'), "film.mounting",
+     ["laminated stack bonds its films"]),
+    (DERIVED.replace("calibrated = false", "calibrated = true"), "airlight.A", ["missing key", "calibrated"]),
+    (DERIVED + 'A = [0.5, 0.5, 0.5]\n', "airlight.sigma_per_mm", ["missing key", "together, or none"]),
+    (DERIVED + 'A = [0.5, 0.5, 0.5]\nsigma_per_mm = [0.1, 0.1, 0.1]\nbeta_per_mm = [0.1, 0.1, 0.1]\n',
+     "airlight.source", ["missing key"]),
+    (DERIVED + 'source = "my guess"\n', "airlight.source", ["without A, sigma_per_mm and beta_per_mm"]),
+    (DERIVED.replace('name = "Test tile"\n', 'name = "Test tile"\nasembly = "air-gap"\n'), "asembly",
+     ["unknown key", "did you mean 'assembly'"]),
+    (WITH_FILM.replace("thickness_mm = 0.1\n", 'thickness_mm = 0.1\nmountng = "loose"\n'), "film.mountng",
+     ["unknown key", "did you mean 'mounting'"]),
+])
+def test_bad_assembly_and_airlight_are_one_line_naming_file_and_key(tmp_path, text, key, words):
+    path = write(tmp_path, "bad", text.format(id="bad"))
+    msg = error_of(path)
+    assert msg.startswith(f"{path.resolve()}: ") and f"'{key}'" in msg and "\n" not in msg, msg
+    for word in words:
+        assert word in msg, (word, msg)
+
+
+def test_a_conflict_blames_the_file_nearest_the_one_loaded(tmp_path):
+    """A child that laminates an inherited loose-film tile is the file at fault, not its parent."""
+    write(tmp_path, "_loose", WITH_FILM.replace('id = "{id}"\n', "").replace(
+        "thickness_mm = 0.1\n", 'thickness_mm = 0.1\nmounting = "loose"\n'))
+    child = write(tmp_path, "child", 'schema = 1\nid = "child"\ninherits = "_loose"\nassembly = "laminated"\n')
+    assert error_of(child).startswith(f"{child.resolve()}: 'film.mounting' is 'loose'")
+    # a film made 0 thick under an inherited mounting: the child again
+    child2 = write(tmp_path, "child2", 'schema = 1\nid = "child2"\ninherits = "_loose"\n[film]\nthickness_mm = 0.0\n')
+    assert error_of(child2).startswith(f"{child2.resolve()}: 'film.mounting' is given")
+
+
 def test_unknown_id():
     msg = error_of("acrylic-100")
     assert msg.startswith("acrylic-100: unknown tile id")
@@ -303,3 +460,94 @@ def test_shipped_profiles_are_found_from_an_installed_package(tmp_path):
     assert out.returncode == 0, out.stderr
     for tile in ("acrylic-100mm", "borosilicate-4in", "leadfree-glass-6in", "polycarbonate-6in"):
         assert tile in out.stdout
+
+
+# --- the pile of faces, checked independently ----------------------------------------------------
+
+def _walk_pile(reflectances, photons: int, rng) -> tuple[float, float]:
+    """Monte Carlo: photons enter a pile of parallel lossless faces (reflectance ``r_i`` each,
+    in that order) from the front and bounce until they leave; (reflected, transmitted)."""
+    r = np.asarray(reflectances, np.float64)
+    m = len(r)
+    gap = np.zeros(photons, np.int64)      # gap g lies in front of face g (g = m: behind the pile)
+    step = np.ones(photons, np.int64)      # +1 towards the back
+    alive = np.ones(photons, bool)
+    reflected = transmitted = 0
+    while alive.any():
+        idx = np.flatnonzero(alive)
+        face = np.where(step[idx] > 0, gap[idx], gap[idx] - 1)
+        bounce = rng.random(idx.size) < r[face]
+        step[idx[bounce]] *= -1
+        gap[idx[~bounce]] += step[idx[~bounce]]
+        out_front = (gap[idx] == 0) & (step[idx] < 0)
+        out_back = gap[idx] == m
+        reflected += int(out_front.sum())
+        transmitted += int(out_back.sum())
+        alive[idx[out_front | out_back]] = False
+    return reflected / photons, transmitted / photons
+
+
+def _adding(reflectances) -> float:
+    """Transmittance of faces added one at a time, every inter-reflection summed as a series."""
+    R, T = 0.0, 1.0
+    for r in reflectances:
+        T = T * (1 - r) / (1 - R * r)
+        R = 1 - T
+    return T
+
+
+@pytest.mark.parametrize("m", [1, 2, 8])
+def test_stokes_pile_against_a_random_walk_of_photons(m):
+    """nominal_medium.pile at normal incidence (glass, n 1.473) against photons bounced between
+    m faces (seeded; 200 000 photons: one standard error is ~0.001)."""
+    from profiles.nominal_medium import fresnel_reflectance, pile
+
+    rs, rp = fresnel_reflectance(np.array([1.0]), 1.473)
+    r = float(rs[0])
+    assert r == pytest.approx(float(rp[0])) and r == pytest.approx((0.473 / 2.473) ** 2)
+    R, T = pile(np.array([r]), m)
+    rng = np.random.default_rng(1862 + m)
+    mc_R, mc_T = _walk_pile([r] * m, 200_000, rng)
+    assert mc_R + mc_T == pytest.approx(1.0)
+    assert float(T[0]) == pytest.approx(mc_T, abs=0.004)
+    assert float(R[0]) == pytest.approx(mc_R, abs=0.004)
+    assert float(T[0]) == pytest.approx(_adding([r] * m), rel=1e-12)
+    # a single face passes 1 - r; many faces far less than (1 - r)^m would say
+    if m == 1:
+        assert float(T[0]) == pytest.approx(1 - r)
+
+
+def test_tile_and_film_faces_in_any_order_against_the_random_walk():
+    """Layer 2 of a loose-film air-gap stack: 4 glass and 4 film faces, interleaved as they are
+    built, against the loader's (tile pile in series with film pile) at normal incidence."""
+    from profiles.nominal_medium import Assembly, _pile_transmittance, fresnel_reflectance
+
+    r_glass = float(fresnel_reflectance(np.array([1.0]), 1.473)[0][0])
+    r_film = float(fresnel_reflectance(np.array([1.0]), 1.48)[0][0])
+    order = [r_film, r_film, r_glass, r_glass] * 2
+    T = float(_pile_transmittance(Assembly("air-gap", 1.473, 3.302, "loose"), 2, np.array([1.0]))[0])
+    _, mc_T = _walk_pile(order, 200_000, np.random.default_rng(7))
+    assert T == pytest.approx(mc_T, abs=0.004)
+    assert T == pytest.approx(_adding(order), rel=1e-12)
+    assert T == pytest.approx(_adding(sorted(order)), rel=1e-12)
+
+
+def test_the_table_of_derived_numbers_in_the_docs_is_what_the_loader_derives():
+    """docs/profiles.md lists every shipped tile's derived numbers: they must be the loader's."""
+    docs = (Path(__file__).resolve().parents[2] / "docs" / "profiles.md").read_text(encoding="utf-8")
+    section = docs.split("### The nominal airlight", 1)[1].split("\n\n*The room.*", 1)[0]
+    rows = {}
+    for line in section.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) == 8 and cells[0].startswith("`"):
+            rows[cells[0].strip("`")] = cells
+    assert set(rows) == EXPECTED_IDS
+    for tile_id, cells in rows.items():
+        tile = load_tile(tile_id)
+        a = tile.airlight
+        veil, t = _veil_and_transmittance(tile, 8)
+        assert float(cells[2]) == pytest.approx(a.A[0], abs=6e-4), tile_id
+        assert float(cells[3]) == pytest.approx(a.sigma_per_mm[0], abs=6e-5), tile_id
+        assert float(cells[4]) == pytest.approx(a.beta_per_mm[0], abs=6e-5), tile_id
+        assert float(cells[5].split()[0]) == pytest.approx(veil, abs=6e-4), tile_id
+        assert float(cells[6].split()[0]) == pytest.approx(t, abs=6e-4), tile_id
