@@ -52,20 +52,29 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--cut-weight", type=float, default=defaults.cut_weight,
                    help=f"weight of saliency edges against depth in the min-cut (default {defaults.cut_weight})")
     p.add_argument("--corrections", choices=["look", "paper"], default="look",
-                   help="colour corrections: 'look' (default) aims every layer at the same look through "
-                        "the medium in the light that gets past the layers in front; 'paper' divides by "
-                        "the flattened-occluder ambient occlusion and compresses linearly (the yardstick)")
+                   help="colour corrections: 'look' (default) aims every layer at a look through the "
+                        "medium in the light that gets past the layers in front, keeping the object's "
+                        "contrast (depth-graded targets chosen per stack, see docs/appearance.md); 'paper' "
+                        "divides by the flattened-occluder ambient occlusion and compresses linearly (the "
+                        "yardstick)")
     p.add_argument("--no-shadow-correction", action="store_true",
                    help="do not compensate the shadows of the layers in front")
     p.add_argument("--no-absorption", action="store_true", help="do not compensate the medium's absorption")
+    p.add_argument("--contrast", type=float, metavar="K",
+                   help="look corrections: the share of the object's contrast (L* spread) the reference "
+                        "look keeps, in (0, 1] (default: chosen per stack by the judge, trading contrast "
+                        "against uniformity; see docs/appearance.md)")
+    p.add_argument("--grading", type=float, metavar="W",
+                   help="look corrections: how much hazier deeper layers may look (aerial perspective), "
+                        "0 (none) to 1 (as much as each needs, one just-noticeable step per layer "
+                        "boundary) (default: chosen per stack by the judge)")
     p.add_argument("--compress-layers", type=int,
-                   help="depth, in layers, whose visible range every layer is compressed into (default: "
-                        "chosen per stack by measurement on the appearance model; 3, the paper's fourth "
-                        "layer, with --corrections paper)")
+                   help="one target for every layer instead of depth-graded ones: the depth, in layers, "
+                        "whose visible range every layer is compressed into (with --corrections paper: "
+                        "default 3, the paper's fourth layer)")
     p.add_argument("--shadow-level", type=float, dest="shadow_level", metavar="E",
-                   help="look corrections: the lit fraction down to which white still looks white; the "
-                        "whole object is dimmed to it (default: chosen per stack by measurement on the "
-                        "appearance model, see docs/method.md)")
+                   help="one target for every layer instead of depth-graded ones: the lit fraction down "
+                        "to which white still looks white; the whole object is dimmed to it")
     p.add_argument("--refine", action="store_true",
                    help="look corrections: choose the printed colours that best match the model over "
                         "views across the cone (straight on, 20 and 35 deg at four azimuths) instead of "
@@ -112,8 +121,17 @@ def _look_parameters(args: argparse.Namespace):
 
     given = {k: v for k, v in (("shadow_level", args.shadow_level), ("design_theta_deg", args.design_angle))
              if v is not None}
-    if (given or args.refine) and args.corrections != "look":
-        raise ValueError("--shadow-level, --design-angle and --refine belong to --corrections look")
+    graded = [name for name, v in (("--contrast", args.contrast), ("--grading", args.grading)) if v is not None]
+    if (given or args.refine or graded) and args.corrections != "look":
+        raise ValueError("--shadow-level, --contrast, --grading, --design-angle and --refine belong to "
+                         "--corrections look")
+    if graded and (args.shadow_level is not None or args.compress_layers is not None):
+        raise ValueError(f"{' and '.join(graded)} shape depth-graded targets; --shadow-level and "
+                         "--compress-layers fix one target for every layer instead: give one kind")
+    if args.contrast is not None and not (math.isfinite(args.contrast) and 0.0 < args.contrast <= 1.0):
+        raise ValueError(f"--contrast must be in (0, 1], got {args.contrast:g}")
+    if args.grading is not None and not (math.isfinite(args.grading) and 0.0 <= args.grading <= 1.0):
+        raise ValueError(f"--grading must be in [0, 1], got {args.grading:g}")
     if args.shadow_level is not None and not 0.0 < args.shadow_level <= 1.0:
         raise ValueError(f"--shadow-level must be in (0, 1], got {args.shadow_level:g}")
     if args.design_angle is not None and not 0.0 <= args.design_angle < 90.0:
@@ -192,7 +210,9 @@ def _run_surface(args: argparse.Namespace) -> int:
         refine=RefineOptions() if args.refine else None,
         measured=tuple(name for name, given in (("shadow_level", args.shadow_level),
                                                 ("reference_layers", args.compress_layers))
-                       if given is None))
+                       if given is None),
+        targets="uniform" if (args.shadow_level is not None or args.compress_layers is not None) else "graded",
+        contrast=args.contrast, grading=args.grading)
     progress.say(f"{Path(args.mesh).name}: {len(mesh.faces)} faces -> {args.layers} layers of "
                  f"{placement.width_px} x {placement.height_px} px on {tile.id} "
                  f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "

@@ -3,7 +3,8 @@
 Stages, each timed: projection (view directions, ray casting, saliency, graph cut: see
 :mod:`fab.projection`), then the colour corrections, then encoding to 8-bit sRGB + alpha. The
 corrections are by default those of the appearance model (:mod:`fab.appearance.correct`: the
-physical lit fraction of every layer, the medium along the viewing path, gamut mapping in Oklab);
+physical lit fraction of every layer, the medium along the viewing path, depth-graded targets
+chosen per stack by the judge, :mod:`fab.appearance.choose`, gamut mapping in Oklab);
 ``corrections="paper"`` keeps the paper's (ambient occlusion under the flattened occluder,
 :mod:`fab.shadow`, and linear compression into the fourth layer's range, :mod:`fab.absorption`)
 as the yardstick. Pure: arrays in, arrays out; no files.
@@ -19,8 +20,9 @@ from typing import Callable
 import numpy as np
 
 from fab.absorption import AirlightModel, compensate_absorption
-from fab.appearance.choose import DEFAULT_SHADOW_LEVELS, choose_compression
-from fab.appearance.correct import LookCorrection, correct_for_look
+from fab.appearance.choose import (CONTRAST_CAP, DEFAULT_GRADINGS, DEFAULT_SHADOW_LEVELS, EXCHANGE, JUDGING_VIEWS,
+                                   choose_compression, choose_targets)
+from fab.appearance.correct import LookCorrection, correct_for_look, correct_to_targets
 from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
 from fab.appearance.refine import RefineOptions, refine_over_views, refinement_views, view_targets
 from fab.colour import linear_to_srgb, to_uint8
@@ -31,10 +33,13 @@ from fab.shadow import correct_shadow
 from fab.surface import OcclusionPlan
 
 __all__ = ["SurfaceOptions", "SurfaceResult", "PlacedSurface", "place_surface", "compute_surface_layers",
-           "correct_layers", "CORRECTIONS"]
+           "correct_layers", "CORRECTIONS", "TARGETS"]
 
 #: The colour corrections: on the appearance model (default), or the paper's.
 CORRECTIONS = ("look", "paper")
+#: The look corrections' targets: depth-graded and chosen by the judge (default), or one target
+#: for every layer (what ``--shadow-level`` and ``--compress-layers`` fix).
+TARGETS = ("graded", "uniform")
 
 Progress = Callable[[str, int, int], None]
 
@@ -74,6 +79,15 @@ class SurfaceOptions:
     refine : RefineOptions or None
         Look corrections: refine the printed colours over a set of views across the cone
         (:mod:`fab.appearance.refine`); None keeps the design-angle correction.
+    targets : {"graded", "uniform"}
+        Look corrections: depth-graded targets chosen per stack by the judge
+        (:func:`fab.appearance.choose.choose_targets`), or one target for every layer (``look``,
+        ``compress_layers`` and ``measured``).
+    contrast : float or None
+        Graded targets: the contrast level the reference look is fitted for, instead of choosing
+        it among :data:`fab.appearance.reference.DEFAULT_KAPPAS`.
+    grading : float or None
+        Graded targets: the strength of the aerial perspective in [0, 1], instead of choosing it.
     """
 
     method: str = "mean-view"
@@ -88,11 +102,40 @@ class SurfaceOptions:
     light_cone_rad: float | None = None
     measured: tuple = ("shadow_level", "reference_layers")
     refine: RefineOptions | None = None
+    targets: str = "graded"
+    contrast: float | None = None
+    grading: float | None = None
 
     def look_parameters(self) -> LookCorrection:
         """The look correction with this stack's switches and reference depth."""
         return replace(self.look, reference_layers=float(self.compress_layers),
                        shadows=self.shadow_correction, medium=self.absorption)
+
+    def _describe_graded(self, chosen: dict) -> dict:
+        """``steps.look`` for depth-graded targets: what was chosen and every candidate judged."""
+        look = {"targets": "graded",
+                "contrast_level": chosen.get("kappa", self.contrast),
+                "grading": chosen.get("grading", self.grading),
+                "measured": [name for name, fixed in (("contrast_level", self.contrast), ("grading", self.grading))
+                             if fixed is None],
+                "reference_look": chosen.get("reference"),
+                "haze_mm": chosen.get("haze_mm"),
+                "layer_targets": chosen.get("layer_targets"),
+                "design_theta_deg": self.look.design_theta_deg,
+                "light_cone_deg": None if self.light_cone_rad is None else math.degrees(self.light_cone_rad),
+                "lit_fraction": "cosine-weighted critical cone, every front layer at its own distance",
+                "inter_reflection_fill": INTER_REFLECTION_FILL,
+                "gamut_mapping": "Oklab: hue and lightness kept, chroma given up first",
+                "judge": {"views": [list(v) for v in JUDGING_VIEWS],
+                          "rule": "the best score; within 0.005 of it, the most contrast kept",
+                          "score": f"min(contrast kept, {CONTRAST_CAP:g}) - adapted CIEDE2000 / {EXCHANGE:g}",
+                          "adapted": "per-channel gain and offset",
+                          "chosen": chosen.get("judged")}}
+        if self.refine is not None:
+            look["refine"] = {**asdict(self.refine), "thetas_deg": list(self.refine.thetas_deg)}
+        if "tried" in chosen:
+            look["tried"] = chosen["tried"]
+        return look
 
     def describe(self, notes: dict | None = None) -> dict:
         """JSON-able record of the steps and their parameters (for ``stack.json``); ``notes`` from
@@ -109,6 +152,9 @@ class SurfaceOptions:
         steps["absorption"] = {"enabled": self.absorption, "compress_layers": self.compress_layers}
         if self.corrections == "paper":
             steps["shadow_correction"]["min_ao"] = self.min_ao
+        elif (self.shadow_correction or self.absorption) and self.targets == "graded":
+            steps["look"] = self._describe_graded((notes or {}).get("look", {}))
+            steps["absorption"].pop("compress_layers", None)
         elif self.shadow_correction or self.absorption:
             chosen = (notes or {}).get("look", {})
             look = {"shadow_level": chosen.get("shadow_level", self.look.shadow_level),
@@ -212,6 +258,10 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
         lit = lit_fraction(alpha, geometry.z_mm, geometry.pixel_pitch_mm, cone).with_fill(INTER_REFLECTION_FILL)
         seconds["lit fraction"] = time.perf_counter() - t0
     params = options.look_parameters()
+    if options.targets == "graded":
+        return _graded_corrections(alpha, albedo, geometry, options, params, lit, seconds, notes, caster)
+    if options.targets != "uniform":
+        raise ValueError(f"unknown targets {options.targets!r}: expected one of {', '.join(TARGETS)}")
     if options.measured:
         t0 = time.perf_counter()
         levels = DEFAULT_SHADOW_LEVELS if "shadow_level" in options.measured else (params.shadow_level,)
@@ -235,6 +285,43 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
         seconds["refinement"] = time.perf_counter() - t0
         return out
     out = correct_for_look(albedo, alpha, lit, geometry.z_mm, options.airlight, params)
+    seconds["look correction"] = time.perf_counter() - t0
+    return out
+
+
+def _graded_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
+                        params: LookCorrection, lit, seconds: dict, notes: dict | None, caster) -> np.ndarray:
+    """The look corrections with depth-graded targets chosen by the judge (or fixed by
+    ``options.contrast`` and ``options.grading``)."""
+    t0 = time.perf_counter()
+    kappas = None if options.contrast is None else (float(options.contrast),)
+    gradings = DEFAULT_GRADINGS if options.grading is None else (float(options.grading),)
+    targets, best, tried = choose_targets(albedo, alpha, lit, geometry.z_mm, geometry.pixel_pitch_mm,
+                                          options.airlight, params.design_theta_deg, params.shadows, params.medium,
+                                          kappas, gradings)
+    seconds["target choice"] = time.perf_counter() - t0
+    if notes is not None:
+        def rounded(c):
+            return {"contrast_level": c.kappa, "grading": c.grading, "reference_look": c.reference,
+                    "adapted_error": round(c.error, 3), "contrast_kept": round(c.contrast_kept, 3),
+                    "ssim_lightness": round(c.ssim_lightness, 3), "straight_on_kept": round(c.straight_on_kept, 3),
+                    "score": round(c.score, 4)}
+
+        notes["look"] = {"kappa": best.kappa, "grading": best.grading, "reference": best.reference,
+                         "haze_mm": best.haze_mm, "layer_targets": targets.describe(), "judged": rounded(best),
+                         "tried": [rounded(c) for c in tried]}
+    t0 = time.perf_counter()
+    if options.refine is not None and caster is not None:
+        views = refinement_views(options.refine, math.degrees(geometry.theta_max_rad))
+        view_aims = view_targets(caster, alpha.shape[1:], geometry.pixel_pitch_mm, float(geometry.z_mm[0]), views)
+        seconds["refinement targets"] = time.perf_counter() - t0
+        t0 = time.perf_counter()
+        out = refine_over_views(albedo, alpha, lit, geometry.z_mm, geometry.pixel_pitch_mm, options.airlight,
+                                params, view_aims, options.refine, layer_targets=targets)
+        seconds["refinement"] = time.perf_counter() - t0
+        return out
+    out = correct_to_targets(albedo, alpha, lit, geometry.z_mm, options.airlight, targets, params.design_theta_deg,
+                             params.shadows, params.medium)
     seconds["look correction"] = time.perf_counter() - t0
     return out
 

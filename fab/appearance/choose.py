@@ -1,6 +1,24 @@
-"""Choosing the look correction's compression for one stack by measurement on the model.
+"""Choosing the look correction for one stack by measurement on the model.
 
-Two choices trade against each other (:mod:`fab.appearance.correct`): the depth whose visible
+**Depth-graded targets** (the default, :func:`choose_targets`). The reference look is fitted for
+a path of contrast levels (:func:`fab.appearance.reference.fit_reference_path`), each with and
+without aerial perspective (:func:`fab.appearance.targets.graded_targets`). Every candidate is
+applied to the layers on a coarse grid, rounded to 8 bits as a stack folder stores it, and judged
+on the model from the judging views against the colour every pixel was meant to show:
+
+* its *error*, the adapted CIEDE2000 (a per-channel gain and offset forgiven: what is not
+  uniform);
+* its *contrast kept* (L* spread over the albedo's) and SSIM of lightness: what the adaptation
+  forgives and the eye does not.
+
+The chosen candidate has the best ``score = min(contrast kept, CONTRAST_CAP) - error /
+EXCHANGE`` (contrast kept and error as weighted means over the judging views): up to
+``CONTRAST_CAP`` of the object's contrast, a tenth of it is worth ``EXCHANGE / 10`` CIEDE2000 of
+non-uniformity; beyond that, more contrast buys nothing. Between scores within 0.005 of the
+best, the one that keeps the most contrast wins. Every candidate's figures go to ``stack.json``.
+
+**One target for every layer** (:func:`choose_compression`, what ``--shadow-level`` and
+``--compress-layers`` fix). Two choices trade against each other (:mod:`fab.appearance.correct`): the depth whose visible
 range every layer is compressed into (deeper: every layer can show the dark colours, but the
 whole object loses contrast and what is left of it is coarse in 8 bits) and the shadow level the
 whole object is dimmed to (lower: shaded white still looks white, but everything is duller).
@@ -20,15 +38,18 @@ from dataclasses import dataclass, replace
 import numpy as np
 
 from fab.absorption import AirlightModel
-from fab.appearance.correct import LookCorrection, correct_for_look
+from fab.appearance.correct import LookCorrection, correct_for_look, correct_to_targets
 from fab.appearance.judge import look_errors
 from fab.appearance.lit import LitFraction  # noqa: F401  (type of ``lit``)
 from fab.appearance.look import render_look
+from fab.appearance.reference import DEFAULT_KAPPAS, fit_reference_path, gather_samples
 from fab.appearance.stack_look import LookLayers
+from fab.appearance.targets import LayerTargets, graded_targets, haze_needed
+from fab.appearance.visible import layer_meetings, visible_pixels
 from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
 
 __all__ = ["Candidate", "choose_compression", "DEFAULT_SHADOW_LEVELS", "reference_candidates",
-           "JUDGING_VIEWS"]
+           "JUDGING_VIEWS", "GradedCandidate", "choose_targets", "DEFAULT_GRADINGS", "EXCHANGE", "CONTRAST_CAP"]
 
 #: Shadow levels tried.
 DEFAULT_SHADOW_LEVELS = (1.0, 0.7, 0.5, 0.35)
@@ -142,3 +163,155 @@ def choose_compression(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
                 measure(best.shadow_level, ref)
     best = min(tried, key=lambda c: c.error)
     return replace(base, shadow_level=best.shadow_level, reference_layers=best.reference_layers), tried
+
+
+# --------------------------------------------------------------------------- depth-graded targets
+
+#: Gradings (strength of the aerial perspective): the first is tried at every contrast level, the
+#: others at the best level.
+DEFAULT_GRADINGS = (0.0, 1.0)
+#: CIEDE2000 of adapted error that one unit of contrast kept is worth in the choice.
+EXCHANGE = 12.0
+#: Contrast kept beyond which more contrast is not worth any non-uniformity.
+CONTRAST_CAP = 0.62
+
+
+@dataclass
+class GradedCandidate:
+    """One depth-graded candidate and what the judge measured of it.
+
+    Attributes
+    ----------
+    kappa : float
+        Contrast level its reference look was fitted for.
+    grading : float
+        Strength of the aerial perspective.
+    reference : dict
+        The reference look (:meth:`fab.appearance.targets.ReferenceLook.describe`).
+    haze_mm : list of float
+        Extra haze each layer is aimed at.
+    error, contrast_kept, ssim_lightness : float
+        Weighted means over the judging views of the adapted CIEDE2000, the contrast kept and
+        the SSIM of lightness.
+    straight_on_kept : float
+        Contrast kept from the straight-on judging views (the floor's figure).
+    score : float
+        ``min(contrast_kept, CONTRAST_CAP) - error / EXCHANGE``.
+    per_view : list of dict
+        The same per view.
+    """
+
+    kappa: float
+    grading: float
+    reference: dict
+    haze_mm: list
+    error: float
+    contrast_kept: float
+    ssim_lightness: float
+    score: float
+    per_view: list
+    straight_on_kept: float = float("nan")
+
+
+def choose_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm, pitch_mm: float,
+                   model: AirlightModel | None, design_theta_deg: float = 0.0, shadows: bool = True,
+                   medium: bool = True, kappas=None, gradings=DEFAULT_GRADINGS, views=JUDGING_VIEWS,
+                   grid_px: int = JUDGING_PX):
+    """The depth-graded targets with the best score on the model (module docstring).
+
+    Parameters
+    ----------
+    albedo : (L, H, W, 3) float
+        Wanted linear colour per layer.
+    alpha : (L, H, W) float
+        Coverage.
+    lit : LitFraction or None
+    z_mm : (L,) float
+    pitch_mm : float
+    model : AirlightModel or None
+    design_theta_deg : float
+    shadows, medium : bool
+        Compensate the lit fraction, the medium.
+    kappas : sequence of float, optional
+        Contrast levels (default :data:`fab.appearance.reference.DEFAULT_KAPPAS`); one value
+        fixes it.
+    gradings : sequence of float in [0, 1]
+    views : sequence of (theta, phi, weight)
+    grid_px : int
+
+    Returns
+    -------
+    targets : LayerTargets
+        On the print grid's layers (the targets do not depend on the grid).
+    best : GradedCandidate
+    tried : list of GradedCandidate
+    """
+    z = np.asarray(z_mm, np.float64)
+    grid = LookLayers(np.asarray(albedo, np.float32), np.asarray(alpha, np.float32), float(pitch_mm),
+                      1.0).reduced(grid_px)
+    colour, a, pitch = grid.colour, grid.alpha, grid.pitch_mm
+    L, h, w = a.shape
+    use_lit = lit if shadows else None
+    coarse_lit = None if use_lit is None else use_lit.on_grid(h, w)
+    lit_img = coarse_lit.resampled() if coarse_lit is not None else np.ones_like(a)
+    medium_model = model if medium else None
+    seen = [(visible_pixels(a, z, pitch, t, p), wt) for t, p, wt in views]
+    samples = gather_samples(seen, colour, lit_img, z, medium_model, design_theta_deg)
+    meetings = [[] for _ in range(max(L - 1, 0))]
+    for view, _ in seen:
+        for k, (ks, rs, cs) in enumerate(layer_meetings(view, L)):
+            if ks.size:
+                meetings[k].append(colour[ks, rs, cs])
+    meeting_colours = [np.concatenate(m).astype(np.float64) if m else np.zeros((0, 3)) for m in meetings]
+    ones = np.ones_like(a)
+    intended = [render_look(colour, a, ones, z, pitch, t, p, None)[0] for t, p, _ in views]
+    weights = np.array([wt for _, _, wt in views], np.float64)
+    path = fit_reference_path(samples, DEFAULT_KAPPAS if kappas is None else tuple(kappas))
+    depth_max = float(z[-1] - z[0]) + (float(np.mean(np.diff(z))) if L > 1 else 0.0)
+    tried: list[tuple[GradedCandidate, LayerTargets]] = []
+
+    def judge(kappa: float, reference, grading: float) -> None:
+        needs = np.array([haze_needed(reference, s.albedo, s.lo, s.hi, medium_model, design_theta_deg, depth_max)
+                          for s in (samples.of_layer(k) for k in range(L))])
+        targets, haze = graded_targets(reference, needs, meeting_colours, medium_model, float(grading),
+                                       design_theta_deg)
+        K = correct_to_targets(colour, a, coarse_lit, z, model, targets, design_theta_deg, shadows, medium)
+        K = srgb_to_linear(from_uint8(to_uint8(linear_to_srgb(K))))  # as the stack stores it
+        per_view = []
+        for (t, p, _), want in zip(views, intended):
+            look, coverage = render_look(K, a, lit_img, z, pitch, t, p, medium_model)
+            mask = coverage >= 0.5
+            if not mask.any():
+                per_view.append({"error": 0.0, "contrast_kept": 1.0, "ssim_lightness": 1.0})
+                continue
+            errors, _ = look_errors(look, want, mask, hue=False, raw=False)
+            kept = errors.contrast_kept if np.isfinite(errors.contrast_kept) else 1.0
+            ssim = errors.ssim_lightness if np.isfinite(errors.ssim_lightness) else 1.0
+            per_view.append({"error": float(errors.adapted_mean), "contrast_kept": float(kept),
+                             "ssim_lightness": float(ssim)})
+        mean = {key: float(np.dot(weights, [v[key] for v in per_view]) / weights.sum())
+                for key in ("error", "contrast_kept", "ssim_lightness")}
+        score = min(mean["contrast_kept"], CONTRAST_CAP) - mean["error"] / EXCHANGE
+        front = [v["contrast_kept"] for (t, _, _), v in zip(views, per_view) if t == 0.0] or \
+            [v["contrast_kept"] for v in per_view]
+        tried.append((GradedCandidate(float(kappa), float(grading), reference.describe(),
+                                      [round(float(e), 3) for e in haze], mean["error"],
+                                      mean["contrast_kept"], mean["ssim_lightness"], float(score), per_view,
+                                      float(np.mean(front))),
+                      targets))
+
+    for kappa, reference, _ in path:  # every contrast level with the first grading
+        judge(kappa, reference, float(gradings[0]))
+    best = _best(tried)[0]
+    reference = next(r for k, r, _ in path if k == best.kappa)
+    for grading in gradings[1:]:  # then the other gradings at the best level
+        judge(best.kappa, reference, float(grading))
+    best, targets = _best(tried)
+    return targets, best, [c for c, _ in tried]
+
+
+def _best(tried: list) -> tuple:
+    """The (candidate, targets) pair with the highest score; between scores within 0.005 of it,
+    the one that keeps the most contrast."""
+    top = max(c.score for c, _ in tried)
+    return max((pair for pair in tried if pair[0].score >= top - 0.005), key=lambda pair: pair[0].contrast_kept)

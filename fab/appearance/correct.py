@@ -1,5 +1,10 @@
 """Colour corrections on the appearance model: the printed colour that makes every layer look
-like the model, through the medium and in the shadow of the layers in front.
+like its target, through the medium and in the shadow of the layers in front.
+
+The targets are per layer (:class:`fab.appearance.targets.LayerTargets`: the depth-graded targets
+of :mod:`fab.appearance.targets` by default, :func:`correct_to_targets`). The one-target
+correction below (:class:`LookCorrection`, :func:`correct_for_look`) is the earlier default and
+what ``--shadow-level`` and ``--compress-layers`` fix.
 
 By the model of :mod:`fab.appearance.look`, printed colour K on layer k, seen at the design angle
 ``theta_d``, looks like ``K E_k t_k + a_k`` with E_k the lit fraction, ``t_k = exp(-sigma d_k /
@@ -14,7 +19,9 @@ the albedo compressed into what a pixel ``reference_layers`` spacings deep, lit 
 ``K = (T - a_k) / (E_k t_k)`` then makes every pixel with enough light and depth to spare look the
 same as any other of the same albedo. A target a pixel cannot reach (too deep, or in too much
 shadow) is brought into its box in Oklab (:func:`fab.appearance.gamut.map_into_box`): hue and
-lightness are kept, chroma goes first, and only then lightness.
+lightness are kept, chroma goes first, and only then lightness. (Lifting what lies below the veil
+channel by channel instead scores a little better under the per-channel adaptation, but turns
+hues: a saturated orange under a grey veil becomes salmon.)
 
 ``shadow_level`` is the dimming: 1 keeps the full brightness of the front layer and leaves
 shadowed white as grey; lower values dim the whole object so that white in that much shadow still
@@ -34,8 +41,10 @@ from fab.absorption import AirlightModel
 from fab.appearance.gamut import map_into_box
 from fab.appearance.lit import LitFraction
 from fab.appearance.look import medium_terms
+from fab.appearance.targets import LayerTargets
 
-__all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look", "print_for_look"]
+__all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look", "correct_to_targets",
+           "uniform_targets", "print_for_look"]
 
 #: Smallest light-times-transmittance a print is solved for; below it a pixel shows only airlight.
 _MIN_REACH = 1e-4
@@ -98,7 +107,26 @@ def target_look(albedo: np.ndarray, spacing_mm: float, model: AirlightModel | No
 
 def correct_for_look(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm,
                      model: AirlightModel | None, params: LookCorrection = LookCorrection()) -> np.ndarray:
-    """Printed colours that make the stack look like its albedo (see the module docstring).
+    """Printed colours that aim every layer at the one target of ``params`` (module docstring);
+    see :func:`correct_to_targets` for the arguments."""
+    return correct_to_targets(albedo, alpha, lit, z_mm, model, uniform_targets(params, z_mm, model),
+                              params.design_theta_deg, shadows=params.shadows, medium=params.medium)
+
+
+def uniform_targets(params: LookCorrection, z_mm, model: AirlightModel | None) -> LayerTargets:
+    """The one target of ``params`` (:func:`target_look`) for every layer of a stack at ``z_mm``."""
+    z = np.asarray(z_mm, np.float64)
+    spacing = float(np.mean(np.diff(z))) if z.size > 1 else 0.0
+    medium = model if params.medium else None
+    transmit, air = medium_terms(medium, params.reference_layers * spacing, params.design_theta_deg)
+    level = params.shadow_level if params.shadows else 1.0
+    return LayerTargets.uniform(z.size, air, level * transmit)
+
+
+def correct_to_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm,
+                       model: AirlightModel | None, targets: LayerTargets, design_theta_deg: float = 0.0,
+                       shadows: bool = True, medium: bool = True) -> np.ndarray:
+    """Printed colours that make every layer look like its target.
 
     Parameters
     ----------
@@ -107,12 +135,17 @@ def correct_for_look(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | N
     alpha : (L, H, W) float
         Ink coverage; only covered pixels are corrected (the others keep the albedo).
     lit : LitFraction or None
-        Lit fraction of the layers (None, or ``params.shadows`` off: fully lit).
+        Lit fraction of the layers (None, or ``shadows`` off: fully lit).
     z_mm : (L,) float
         Layer depths, mm.
     model : AirlightModel or None
-        The medium (None, or ``params.medium`` off: clear).
-    params : LookCorrection
+        The medium (None, or ``medium`` off: clear).
+    targets : LayerTargets
+        What each layer is aimed at.
+    design_theta_deg : float
+        View angle inside the medium the depth compensation is made for.
+    shadows, medium : bool
+        Compensate the lit fraction, the medium.
 
     Returns
     -------
@@ -123,19 +156,20 @@ def correct_for_look(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | N
     alpha = np.asarray(alpha)
     z = np.asarray(z_mm, np.float64)
     L = alpha.shape[0]
-    spacing = float(np.mean(np.diff(z))) if L > 1 else 0.0
-    medium = model if params.medium else None
+    if targets.n_layers != L:
+        raise ValueError(f"{targets.n_layers} layer targets for {L} layers")
+    medium_model = model if medium else None
     out = np.array(albedo, np.float32, copy=True)
     for k in range(L):
         inked = alpha[k] > 0
         if not inked.any():
             continue
-        if lit is not None and params.shadows:
+        if lit is not None and shadows:
             e = lit.layer(k)[inked]
         else:
             e = np.ones(int(inked.sum()), np.float32)
-        lo, reach = layer_box(e, z[k] - z[0], medium, params.design_theta_deg)
-        out[k][inked] = print_for_look(target_look(albedo[k][inked], spacing, medium, params), lo, reach)
+        lo, reach = layer_box(e, z[k] - z[0], medium_model, design_theta_deg)
+        out[k][inked] = print_for_look(targets.look(k, albedo[k][inked]), lo, reach)
     return out
 
 

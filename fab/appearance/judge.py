@@ -118,11 +118,16 @@ def contrast_spread(l_star: np.ndarray) -> float:
     return float(hi - lo)
 
 
+#: Albedo lightness spread (L*) below which an object has no contrast to keep.
+MIN_CONTRAST_SPREAD = 2.0
+
+
 def contrast_kept(look_l: np.ndarray, albedo_l: np.ndarray) -> float:
     """The look's lightness spread over the albedo's (:func:`contrast_spread`) on the same pixels;
-    NaN when the albedo has no spread (a flat object keeps no contrast to speak of)."""
+    NaN when the albedo's spread is under :data:`MIN_CONTRAST_SPREAD` (a flat object keeps no
+    contrast to speak of)."""
     ref = contrast_spread(albedo_l)
-    if not ref > 1e-6:
+    if not ref >= MIN_CONTRAST_SPREAD:
         return float("nan")
     return contrast_spread(look_l) / ref
 

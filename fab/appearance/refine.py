@@ -5,8 +5,8 @@ For fixed coverage the look is linear in the printed colour. Seen from view v, p
 reaches the output pixel ``p = q - s_k(v)`` (the nearest-pixel shift of
 :func:`fab.evaluate.layer_offsets`) with visibility ``w = (1 - coverage in front) alpha_k(q)`` and
 looks like ``c K + d`` with ``c = E_k(q) t_k(v)`` and ``d = a_k(v)`` (:mod:`fab.appearance.look`).
-The target there is the model seen from v, compressed like every other target:
-``T_v(p) = a_ref + g * albedo_v(p)`` (:func:`fab.appearance.correct.target_look`). Minimising
+The target there is the model seen from v, aimed at like every other pixel of layer k:
+``T_v(p) = offset_k + gain_k * albedo_v(p)`` (:class:`fab.appearance.targets.LayerTargets`). Minimising
 
     lambda * (c_d K + d_d - T_own)^2  +  sum_v w (c K + d - T_v(p))^2
 
@@ -27,7 +27,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from fab.absorption import AirlightModel
-from fab.appearance.correct import LookCorrection, layer_box, print_for_look, target_look
+from fab.appearance.correct import LookCorrection, layer_box, print_for_look, uniform_targets
+from fab.appearance.targets import LayerTargets
 from fab.appearance.lit import LitFraction
 from fab.evaluate import layer_offsets, overlap_slices
 
@@ -129,7 +130,8 @@ def view_targets(caster, shape: tuple[int, int], pitch_mm: float, z0_mm: float,
 
 def refine_over_views(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | None, z_mm, pitch_mm: float,
                       model: AirlightModel | None, params: LookCorrection, targets: list[ViewTarget],
-                      options: RefineOptions = RefineOptions()) -> np.ndarray:
+                      options: RefineOptions = RefineOptions(),
+                      layer_targets: LayerTargets | None = None) -> np.ndarray:
     """Printed colours that best match the model over ``targets`` (see the module docstring).
 
     Parameters
@@ -144,10 +146,13 @@ def refine_over_views(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | 
     pitch_mm : float
     model : AirlightModel or None
     params : LookCorrection
-        The target compression and design angle, as for :func:`fab.appearance.correct.correct_for_look`.
+        The design angle and switches; also the one target for every layer when
+        ``layer_targets`` is not given (as :func:`fab.appearance.correct.correct_for_look`).
     targets : list of ViewTarget
         The model from each view, on the print grid.
     options : RefineOptions
+    layer_targets : LayerTargets, optional
+        What each layer is aimed at (the depth-graded targets).
 
     Returns
     -------
@@ -158,17 +163,16 @@ def refine_over_views(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | 
     alpha = np.asarray(alpha, np.float32)
     L, H, W = alpha.shape
     z = np.asarray(z_mm, np.float64)
-    spacing = float(np.mean(np.diff(z))) if L > 1 else 0.0
     medium = model if params.medium else None
+    aims = layer_targets if layer_targets is not None else uniform_targets(params, z, model)
     front = [np.zeros((H, W), np.float32) for _ in targets]  # coverage in front, per view, output grid
     shifts = [layer_offsets(z, pitch_mm, t.theta_deg, t.phi_deg) for t in targets]
-    wanted = [target_look(t.albedo, spacing, medium, params) for t in targets]
     out = np.array(albedo, np.float32, copy=True)
     lam = np.float32(options.own_weight)
     for k in range(L):
         e = lit.layer(k) if (lit is not None and params.shadows) else np.ones((H, W), np.float32)
         lo_d, reach_d = layer_box(e, z[k] - z[0], medium, params.design_theta_deg)
-        own = target_look(albedo[k], spacing, medium, params)
+        own = aims.look(k, albedo[k])
         num = lam * reach_d * (own - lo_d)
         den = lam * reach_d * reach_d
         for v, t in enumerate(targets):
@@ -180,7 +184,7 @@ def refine_over_views(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | 
             w = (1.0 - front[v][rows[0], cols[0]]) * a_k
             w = np.where(t.covered[rows[0], cols[0]], w, 0.0).astype(np.float32)
             lo_v, reach_v = layer_box(e[rows[1], cols[1]], z[k] - z[0], medium, t.theta_deg)
-            resid = wanted[v][rows[0], cols[0]] - lo_v.astype(np.float32)
+            resid = aims.look(k, t.albedo[rows[0], cols[0]]) - lo_v.astype(np.float32)
             num[rows[1], cols[1]] += (w[..., None] * reach_v) * resid
             den[rows[1], cols[1]] += w[..., None] * reach_v * reach_v
             front[v][rows[0], cols[0]] += (1.0 - front[v][rows[0], cols[0]]) * a_k

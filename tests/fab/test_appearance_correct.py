@@ -150,19 +150,22 @@ def judged(request, spot_path):
 
 
 @pytest.mark.slow
-def test_corrections_on_the_model_remove_most_of_what_light_and_medium_add_straight_on(judged):
-    """Straight on, the corrected look's adapted error is under half the uncorrected one's, and
-    hue is kept (p99 under 10 deg over chromatic pixels)."""
+def test_corrections_on_the_model_remove_much_of_what_light_and_medium_add_straight_on(judged):
+    """Straight on, the corrected look is more uniform than the uncorrected one (adapted error
+    lower), keeps at least 0.4 of the object's contrast (the default used to keep 0.13) and is
+    structurally closer to the mesh (SSIM of lightness)."""
     plain, corrected = judged
-    assert corrected[0].errors.adapted_mean < 0.5 * plain[0].errors.adapted_mean
-    assert corrected[0].hue_p99_deg < 10.0
+    assert corrected[0].errors.adapted_mean < plain[0].errors.adapted_mean
+    assert corrected[0].errors.contrast_kept >= 0.4
+    assert corrected[0].errors.ssim_lightness > plain[0].errors.ssim_lightness
 
 
 @pytest.mark.slow
-def test_corrections_help_off_axis_too(judged):
+def test_corrections_do_not_spoil_the_oblique_views(judged):
+    """At 30 deg the corrected look is no less uniform than the uncorrected one (within 0.5)."""
     plain, corrected = judged
     for p, c in zip(plain[1:], corrected[1:]):
-        assert c.errors.adapted_mean < p.errors.adapted_mean
+        assert c.errors.adapted_mean < p.errors.adapted_mean + 0.5
 
 
 def test_refinement_targets_are_what_the_judge_sees(spot_path):
@@ -197,7 +200,8 @@ def test_compute_refine_writes_what_it_did(tmp_path, spot_path):
                  "--view", "+x", "--refine", "--quiet"]) == 0
     steps = json.loads((out / "stack.json").read_text())["steps"]
     assert steps["corrections"] == "look" and steps["look"]["refine"]["azimuths"] == 4
-    assert steps["look"]["measured"] == ["shadow_level", "reference_layers"]
+    assert steps["look"]["targets"] == "graded"
+    assert steps["look"]["measured"] == ["contrast_level", "grading"]
     assert len(steps["look"]["tried"]) > 4
     assert main(["compute", str(spot_path), "--out", str(tmp_path / "x"), "--corrections", "paper",
                  "--refine", "--quiet"]) == 2

@@ -212,3 +212,41 @@ def test_assembly_typos_in_a_tile_file_are_refused_in_one_line(tmp_path, spot_pa
     line = _refused_in_one_line(capsys, ["compute", str(spot_path), "--tile", str(bad), "--out", str(out),
                                          "--resolution", "32", "--quiet"], out, str(bad))
     assert key in line
+
+
+# --- depth-graded targets: fixing what the judge would choose ------------------------------------
+
+@pytest.mark.parametrize("args, needle", [
+    (["--contrast", "0"], "--contrast"), (["--contrast", "1.5"], "--contrast"), (["--contrast", "nan"], "--contrast"),
+    (["--grading", "-0.1"], "--grading"), (["--grading", "2"], "--grading"),
+    (["--contrast", "0.5", "--shadow-level", "0.5"], "--shadow-level"),
+    (["--grading", "0.5", "--compress-layers", "3"], "--compress-layers"),
+    (["--contrast", "0.5", "--corrections", "paper"], "--corrections look"),
+])
+def test_bad_target_options_are_refused_in_one_line(tmp_path, spot_path, capsys, args, needle):
+    out = tmp_path / "out"
+    _refused_in_one_line(capsys, ["compute", str(spot_path), "--out", str(out), *args, "--resolution", "32",
+                                  "--quiet"], out, needle)
+
+
+def test_fixed_targets_are_recorded_and_the_one_target_options_still_work(tmp_path, spot_path):
+    out = tmp_path / "fixed"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "4", "--resolution", "64",
+                 "--contrast", "0.55", "--grading", "0", "--quiet"]) == 0
+    look = json.loads((out / "stack.json").read_text())["steps"]["look"]
+    assert look["targets"] == "graded" and look["measured"] == []
+    assert look["contrast_level"] == 0.55 and look["grading"] == 0.0
+    assert len(look["tried"]) == 1 and len(look["layer_targets"]["offset"]) == 4
+    out = tmp_path / "uniform"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "4", "--resolution", "64",
+                 "--shadow-level", "0.5", "--quiet"]) == 0
+    look = json.loads((out / "stack.json").read_text())["steps"]["look"]
+    assert look["shadow_level"] == 0.5 and look["measured"] == ["reference_layers"]
+
+
+def test_target_options_are_mesh_options(tmp_path, capsys):
+    from testdata import ROOT
+
+    out = tmp_path / "out"
+    _refused_in_one_line(capsys, ["compute", str(ROOT / "examples" / "emri" / "emri_small.dcm"),
+                                  "--out", str(out), "--contrast", "0.5", "--quiet"], out, "--contrast")
