@@ -14,11 +14,19 @@ look
     The look of a stack from one view: attenuation and airlight along the slanted path, front to
     back over a background.
 judge, score
-    Raw and adapted CIEDE2000 and hue error of a look; scoring over views against the mesh.
+    CIEDE2000 of a look raw, after a gain and offset and after a gain alone, with what the
+    adaptations forgive (contrast kept, SSIM of lightness) and the hue error; scoring over views
+    against the mesh.
 gamut
     Oklab, and bringing wanted colours into what a layer can show (hue and lightness kept).
+visible
+    The front-most printed pixel along every ray of a view, and where layers meet.
+targets, reference
+    Depth-graded targets: the reference look each stack is built on (fitted for a path of
+    contrast levels) and the aerial perspective of deeper layers, one JND per layer boundary.
 correct, choose
-    The look correction, and the per-stack choice of its compression by measurement.
+    The look correction to per-layer targets, and the per-stack choice by the judge (and of the
+    one-target correction's compression).
 refine
     Refinement of the printed colours over views across the cone.
 stack_look
