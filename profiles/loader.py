@@ -187,10 +187,10 @@ def _check_assembly(data: dict[str, Any], origin: dict[str, Path], sources: Sour
 
 
 @functools.lru_cache(maxsize=32)
-def _nominal(assembly: str, n_tile: float, spacing_mm: float, film: str | None):
+def _nominal(assembly: str, n_tile: float, spacing_mm: float, film: str | None, half_width_mm: float):
     from .nominal_medium import Assembly, nominal_airlight
 
-    return nominal_airlight(Assembly(assembly, n_tile, spacing_mm, film, FILM_INDEX))
+    return nominal_airlight(Assembly(assembly, n_tile, spacing_mm, film, FILM_INDEX, half_width_mm))
 
 
 def _airlight(data: dict[str, Any], path: Path, assembly: str, film: str | None) -> "Airlight":
@@ -222,7 +222,8 @@ def _airlight(data: dict[str, Any], path: Path, assembly: str, film: str | None)
                         source=a["source"])
     g = data["geometry"]
     spacing = float(g["thickness_mm"]) + float(data["film"]["thickness_mm"])
-    nominal = _nominal(assembly, float(data["optics"]["refractive_index"]), spacing, film)
+    half_width = 0.5 * min(float(g["width_mm"]), float(g["height_mm"]))
+    nominal = _nominal(assembly, float(data["optics"]["refractive_index"]), spacing, film, half_width)
     grey = lambda v: (float(v),) * 3  # noqa: E731
     return Airlight(A=grey(nominal.A), sigma_per_mm=grey(nominal.sigma_per_mm),
                     beta_per_mm=grey(nominal.beta_per_mm), calibrated=False, source=nominal.source)

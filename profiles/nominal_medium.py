@@ -35,9 +35,16 @@ bright as the light falling on the stack, ``surround`` 1)::
 
 In a laminated stack the ink of layers 1 and deeper is immersed: the adhesive replaces the ink's
 own surface to air by the stack's front face, which plays the same part for the light that gets
-in and out (Saunderson's correction, with the same index), so the ink looks as it does in air
-behind that one face's veil: ``K' = R_v + K``, up to the light trapped inside the block that a
-finite tile loses at its edges (not modelled).
+in and out (Saunderson's correction, with the same index). A printed colour K is what the ink
+looks like in air, through its own surface: ``K = c0 R / (1 - rho_ink R)`` with R the
+reflectance under that surface, ``c0 = (1 - r_d)(1 - r_v) / n^2`` the light's way in and out of
+it (``r_d``: the face's reflectance for the room's diffuse light) and ``rho_ink`` the share of
+R's light the surface sends back by total internal reflection. Behind the front face at depth d
+the ink looks like ``R_v + c0 R / (1 - rho(d) R)``: the same, but the light the front face sends
+back returns ``2 d tan(theta)`` from where it left, and beyond the tile's half-width
+(:attr:`Assembly.half_width_mm`) it is lost at the edges. So ``rho(d)`` counts only the
+directions whose first return falls inside the tile: deep laminated layers look darker, not
+hazier.
 
 **To the airlight model.** The response bends upwards (``rho K`` in the denominator). Per layer
 the line through the veil that fits it best over K in [0, 1] (least squares) gives the layer's
@@ -86,6 +93,9 @@ class Assembly:
         None when there is no film.
     n_film : float
         Refractive index of the film (acetate 1.48).
+    half_width_mm : float
+        Half the tile's smaller side: how far light trapped in a laminated block may travel
+        before the edges take it (inf: an endless tile).
     """
 
     kind: str
@@ -93,6 +103,7 @@ class Assembly:
     spacing_mm: float
     film: str | None = None
     n_film: float = 1.48
+    half_width_mm: float = math.inf
 
     def __post_init__(self):
         if self.kind not in ASSEMBLIES:
@@ -105,6 +116,8 @@ class Assembly:
             raise ValueError(f"refractive indices must be in (1, 3), got {self.n_tile}, {self.n_film}")
         if not self.spacing_mm > 0:
             raise ValueError(f"layer spacing must be > 0 mm, got {self.spacing_mm}")
+        if not self.half_width_mm > 0:
+            raise ValueError(f"tile half-width must be > 0 mm, got {self.half_width_mm}")
 
     def faces(self, k: int) -> tuple[int, int]:
         """(tile faces, film faces) between the viewer and layer k's ink."""
@@ -176,9 +189,12 @@ class LayerOptics:
     t_view, t_in : float
         Transmittance along the view, and for the room's diffuse light.
     rho : float
-        Share of the ink's own diffuse light they send back to it.
+        Share of the ink's own diffuse light they send back to it (for an immersed ink: the
+        front face's, within the tile).
     immersed : bool
         The ink is bonded into glass (laminated): its own surface is replaced by the front face.
+    rho_ink : float
+        Immersed inks: the share the ink's own surface to air sends back (an endless plane).
     """
 
     veil: float
@@ -186,6 +202,7 @@ class LayerOptics:
     t_in: float
     rho: float
     immersed: bool
+    rho_ink: float = 0.0
 
 
 @functools.lru_cache(maxsize=4)
@@ -211,8 +228,30 @@ def layer_optics(assembly: Assembly, k: int, theta_deg: float = 0.0) -> LayerOpt
     x, w = _gauss_legendre(_QUADRATURE)
     mu = 0.5 * (x + 1.0)  # cos theta in (0, 1); cosine-weighted hemisphere: 2 mu d mu
     t_in = float(np.sum(0.5 * w * 2.0 * mu * _pile_transmittance(assembly, k, mu)))
-    immersed = assembly.kind == "laminated"
-    return LayerOptics(1.0 - t_view, t_view, t_in, 0.0 if immersed else 1.0 - t_in, immersed)
+    if assembly.kind != "laminated":
+        return LayerOptics(1.0 - t_view, t_view, t_in, 1.0 - t_in, False)
+    depth = k * assembly.spacing_mm
+    return LayerOptics(1.0 - t_view, t_view, t_in, _returned_inside(assembly, depth), True,
+                       _returned_inside(assembly, 0.0))
+
+
+def _returned_inside(assembly: Assembly, depth_mm: float) -> float:
+    """Share of a Lambertian emitter's light inside the glass that the front face sends back to
+    within the tile: Fresnel's internal reflectance, and total internal reflection beyond the
+    critical angle, over the directions whose first return lies within the half-width
+    (``2 depth tan(theta) <= half_width``; every direction for depth 0, the ink's own surface)."""
+    n = assembly.n_tile
+    x, w = _gauss_legendre(_QUADRATURE)
+    cos_in = 0.5 * (x + 1.0)                      # cos theta inside, over the hemisphere
+    sin_in = np.sqrt(1.0 - cos_in ** 2)
+    sin_air = n * sin_in
+    cos_air = np.sqrt(np.clip(1.0 - sin_air ** 2, 0.0, 1.0))
+    rs, rp = fresnel_reflectance(cos_air, n)      # reciprocity: the same from inside
+    r = np.where(sin_air >= 1.0, 1.0, 0.5 * (rs + rp))
+    if depth_mm > 0 and math.isfinite(assembly.half_width_mm):
+        tan_in = sin_in / np.maximum(cos_in, 1e-12)
+        r = np.where(2.0 * depth_mm * tan_in <= assembly.half_width_mm, r, 0.0)
+    return float(np.sum(0.5 * w * 2.0 * cos_in * r))
 
 
 def layer_response(assembly: Assembly, k: int, K: np.ndarray, theta_deg: float = 0.0,
@@ -222,7 +261,9 @@ def layer_response(assembly: Assembly, k: int, K: np.ndarray, theta_deg: float =
     o = layer_optics(assembly, k, theta_deg)
     K = np.asarray(K, np.float64)
     if o.immersed:
-        return surround * o.veil + K
+        c0 = o.t_in * o.t_view / assembly.n_tile ** 2
+        under = np.clip(K / (c0 + o.rho_ink * K), 0.0, 1.0)   # the reflectance under the ink's surface
+        return surround * o.veil + c0 * under / (1.0 - o.rho * under)
     return surround * o.veil + o.t_in * o.t_view * K / (1.0 - o.rho * K)
 
 

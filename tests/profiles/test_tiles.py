@@ -117,7 +117,7 @@ def test_derived_airlight_is_the_nominal_medium_of_its_assembly(path):
     tile = load_tile(path)
     assert (tile.assembly, tile.film_mounting) == ASSEMBLED[path.stem]
     want = nominal_airlight(Assembly(tile.assembly, tile.refractive_index, tile.layer_spacing_mm,
-                                     tile.film_mounting, 1.48))
+                                     tile.film_mounting, 1.48, 0.5 * min(tile.width_mm, tile.height_mm)))
     a = tile.airlight
     assert a.calibrated is False and a.source == want.source and a.source.startswith("nominal")
     assert a.A == (want.A,) * 3
@@ -134,15 +134,49 @@ def _veil_and_transmittance(tile, layer: int) -> tuple[float, float]:
 
 def test_the_derived_media_order_as_their_faces_do():
     """Layer 8 of a loose-film air-gap stack is behind 32 faces, of a bare air-gap stack 16, of a
-    laminated one 1: the veils follow (Stokes: 32 faces of ~3.6% reflect ~54%, 16 ~37%)."""
+    laminated one 1: the veils follow (Stokes: 32 faces of ~3.6% reflect ~54%, 16 ~37%). The
+    laminated layer 8 loses light at the tile's edges instead (its transmittance about 0.57)."""
     boro, lam = load_tile("borosilicate-4in"), load_tile("borosilicate-4in-laminated")
     acr = load_tile("acrylic-100mm")
     veil_boro, t_boro = _veil_and_transmittance(boro, 8)
     veil_acr, t_acr = _veil_and_transmittance(acr, 8)
     veil_lam, t_lam = _veil_and_transmittance(lam, 8)
     assert 0.45 < veil_boro < 0.65 and 0.28 < veil_acr < 0.45
-    assert veil_lam < 0.05 and t_lam > 0.95
+    assert veil_lam < 0.05 and 0.45 < t_lam < 0.7
     assert veil_lam < veil_acr < veil_boro and t_boro < t_acr < t_lam
+
+
+def test_a_laminated_ink_on_an_endless_tile_looks_as_it_does_in_air():
+    """The front face takes the part of the ink's own surface: without edges, ink K behind it
+    looks like K plus the one face's veil."""
+    from profiles.nominal_medium import Assembly, layer_optics, layer_response
+
+    a = Assembly("laminated", 1.473, 3.302, "bonded")
+    K = np.linspace(0.0, 0.95, 20)
+    for k in (1, 4, 8):
+        np.testing.assert_allclose(layer_response(a, k, K), layer_optics(a, k).veil + K, atol=1e-9)
+
+
+def test_the_light_a_laminated_block_keeps_is_what_returns_inside_the_tile():
+    """rho(d) against a seeded Monte Carlo of a Lambertian emitter in the glass: a direction is
+    sent back with Fresnel's reflectance inside the critical cone and wholly beyond it (total
+    internal reflection), and only when its first return, 2 d tan(theta) away, is on the tile."""
+    from profiles.nominal_medium import Assembly, fresnel_reflectance, layer_optics
+
+    n, w = 1.473, 50.8
+    a = Assembly("laminated", n, 3.302, "bonded", half_width_mm=w)
+    rng = np.random.default_rng(2)
+    sin_t = np.sqrt(rng.random(400_000))           # cosine-weighted: sin^2 theta uniform
+    cos_t = np.sqrt(1 - sin_t ** 2)
+    sin_air = n * sin_t
+    cos_air = np.sqrt(np.clip(1 - sin_air ** 2, 0, 1))
+    rs, rp = fresnel_reflectance(cos_air, n)
+    r = np.where(sin_air >= 1, 1.0, 0.5 * (rs + rp))
+    for k in (1, 2, 4, 8):
+        d = k * 3.302
+        mc = float(np.mean(np.where(2 * d * sin_t / cos_t <= w, r, 0.0)))
+        assert layer_optics(a, k).rho == pytest.approx(mc, abs=0.005)
+    assert layer_optics(a, 1).rho_ink == pytest.approx(float(np.mean(r)), abs=0.005)
 
 
 def test_the_laminated_tile_is_the_4in_tile_bonded():
@@ -269,7 +303,8 @@ def test_a_child_gets_numbers_derived_for_its_own_assembly(tmp_path, parent, cha
     path = write(tmp_path, "child", f'schema = 1\nid = "child"\ninherits = "{parent}"\n{top}{table}')
     tile, base = load_tile(path), load_tile(parent)
     assert (tile.assembly, tile.film_mounting) == want
-    expect = nominal_airlight(Assembly(*want[:1], tile.refractive_index, tile.layer_spacing_mm, want[1], 1.48))
+    expect = nominal_airlight(Assembly(*want[:1], tile.refractive_index, tile.layer_spacing_mm, want[1], 1.48,
+                                       0.5 * min(tile.width_mm, tile.height_mm)))
     assert tile.airlight.A == (expect.A,) * 3 and tile.airlight.beta_per_mm == (expect.beta_per_mm,) * 3
     assert tile.airlight.sigma_per_mm == (expect.sigma_per_mm,) * 3
     assert tile.airlight.A != base.airlight.A
