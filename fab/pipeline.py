@@ -22,7 +22,8 @@ import numpy as np
 from fab.absorption import AirlightModel, compensate_absorption
 from fab.appearance.choose import (CONTRAST_CAP, DEFAULT_GRADINGS, DEFAULT_SHADOW_LEVELS, EXCHANGE, JUDGING_VIEWS,
                                    choose_compression, choose_targets)
-from fab.appearance.correct import LookCorrection, correct_for_look, correct_to_targets
+from fab.appearance.correct import LookCorrection, correct_to_targets, uniform_targets
+from fab.appearance.targets import LayerTargets
 from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
 from fab.appearance.refine import RefineOptions, refine_over_views, refinement_views, view_targets
 from fab.colour import linear_to_srgb, to_uint8
@@ -128,7 +129,8 @@ class SurfaceOptions:
                 "gamut_mapping": "Oklab: hue and lightness kept, chroma given up first",
                 "judge": {"views": [list(v) for v in JUDGING_VIEWS],
                           "rule": "the best score; within 0.005 of it, the most contrast kept",
-                          "score": f"min(contrast kept, {CONTRAST_CAP:g}) - adapted CIEDE2000 / {EXCHANGE:g}",
+                          "score": f"min(contrast kept, {CONTRAST_CAP:g}) + SSIM of lightness - adapted CIEDE2000 / "
+                                   f"{EXCHANGE:g}",
                           "adapted": "per-channel gain and offset",
                           "chosen": chosen.get("judged")}}
         if self.refine is not None:
@@ -274,17 +276,25 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
                              "tried": [asdict(c) for c in tried]}
     elif notes is not None:
         notes["look"] = {"shadow_level": params.shadow_level, "reference_layers": params.reference_layers}
+    return _print_colours(alpha, albedo, geometry, options, params, lit, seconds, caster,
+                          uniform_targets(params, geometry.z_mm, options.airlight))
+
+
+def _print_colours(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
+                   params: LookCorrection, lit, seconds: dict, caster, targets: LayerTargets) -> np.ndarray:
+    """The printed colours that aim every layer at its target, refined over views when asked."""
     t0 = time.perf_counter()
     if options.refine is not None and caster is not None:
         views = refinement_views(options.refine, math.degrees(geometry.theta_max_rad))
-        targets = view_targets(caster, alpha.shape[1:], geometry.pixel_pitch_mm, float(geometry.z_mm[0]), views)
+        view_aims = view_targets(caster, alpha.shape[1:], geometry.pixel_pitch_mm, float(geometry.z_mm[0]), views)
         seconds["refinement targets"] = time.perf_counter() - t0
         t0 = time.perf_counter()
         out = refine_over_views(albedo, alpha, lit, geometry.z_mm, geometry.pixel_pitch_mm, options.airlight,
-                                params, targets, options.refine)
+                                params, view_aims, options.refine, layer_targets=targets)
         seconds["refinement"] = time.perf_counter() - t0
         return out
-    out = correct_for_look(albedo, alpha, lit, geometry.z_mm, options.airlight, params)
+    out = correct_to_targets(albedo, alpha, lit, geometry.z_mm, options.airlight, targets, params.design_theta_deg,
+                             params.shadows, params.medium)
     seconds["look correction"] = time.perf_counter() - t0
     return out
 
@@ -310,20 +320,7 @@ def _graded_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometr
         notes["look"] = {"kappa": best.kappa, "grading": best.grading, "reference": best.reference,
                          "haze_mm": best.haze_mm, "layer_targets": targets.describe(), "judged": rounded(best),
                          "tried": [rounded(c) for c in tried]}
-    t0 = time.perf_counter()
-    if options.refine is not None and caster is not None:
-        views = refinement_views(options.refine, math.degrees(geometry.theta_max_rad))
-        view_aims = view_targets(caster, alpha.shape[1:], geometry.pixel_pitch_mm, float(geometry.z_mm[0]), views)
-        seconds["refinement targets"] = time.perf_counter() - t0
-        t0 = time.perf_counter()
-        out = refine_over_views(albedo, alpha, lit, geometry.z_mm, geometry.pixel_pitch_mm, options.airlight,
-                                params, view_aims, options.refine, layer_targets=targets)
-        seconds["refinement"] = time.perf_counter() - t0
-        return out
-    out = correct_to_targets(albedo, alpha, lit, geometry.z_mm, options.airlight, targets, params.design_theta_deg,
-                             params.shadows, params.medium)
-    seconds["look correction"] = time.perf_counter() - t0
-    return out
+    return _print_colours(alpha, albedo, geometry, options, params, lit, seconds, caster, targets)
 
 
 def _paper_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,

@@ -11,11 +11,15 @@ on the model from the judging views against the colour every pixel was meant to 
 * its *contrast kept* (L* spread over the albedo's) and SSIM of lightness: what the adaptation
   forgives and the eye does not.
 
-The chosen candidate has the best ``score = min(contrast kept, CONTRAST_CAP) - error /
-EXCHANGE`` (contrast kept and error as weighted means over the judging views): up to
-``CONTRAST_CAP`` of the object's contrast, a tenth of it is worth ``EXCHANGE / 10`` CIEDE2000 of
-non-uniformity; beyond that, more contrast buys nothing. Between scores within 0.005 of the
-best, the one that keeps the most contrast wins. Every candidate's figures go to ``stack.json``.
+The chosen candidate has the best ``score = min(contrast kept, CONTRAST_CAP) + SSIM - error /
+EXCHANGE`` (each a weighted mean over the judging views): up to ``CONTRAST_CAP`` of the object's
+contrast, a tenth of it is worth ``EXCHANGE / 10`` CIEDE2000 of non-uniformity (beyond that,
+more contrast buys nothing), and so is a tenth of structural similarity of lightness, which sees
+lost local contrast and a lifted mean as well as structure that disagrees. Between scores within
+0.005 of the best, the one that keeps the most contrast wins. The levels are judged in increasing order until the
+score has fallen twice in a row below its best (or the reference look cannot keep the level), so
+a medium that allows more contrast is judged further. Every candidate's figures go to
+``stack.json``.
 
 **One target for every layer** (:func:`choose_compression`, what ``--shadow-level`` and
 ``--compress-layers`` fix). Two choices trade against each other (:mod:`fab.appearance.correct`): the depth whose visible
@@ -196,7 +200,7 @@ class GradedCandidate:
     straight_on_kept : float
         Contrast kept from the straight-on judging views (the floor's figure).
     score : float
-        ``min(contrast_kept, CONTRAST_CAP) - error / EXCHANGE``.
+        ``min(contrast_kept, CONTRAST_CAP) + ssim_lightness - error / EXCHANGE``.
     per_view : list of dict
         The same per view.
     """
@@ -291,7 +295,7 @@ def choose_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | Non
                              "ssim_lightness": float(ssim)})
         mean = {key: float(np.dot(weights, [v[key] for v in per_view]) / weights.sum())
                 for key in ("error", "contrast_kept", "ssim_lightness")}
-        score = min(mean["contrast_kept"], CONTRAST_CAP) - mean["error"] / EXCHANGE
+        score = min(mean["contrast_kept"], CONTRAST_CAP) + mean["ssim_lightness"] - mean["error"] / EXCHANGE
         front = [v["contrast_kept"] for (t, _, _), v in zip(views, per_view) if t == 0.0] or \
             [v["contrast_kept"] for v in per_view]
         tried.append((GradedCandidate(float(kappa), float(grading), reference.describe(),
@@ -300,8 +304,14 @@ def choose_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | Non
                                       float(np.mean(front))),
                       targets))
 
-    for kappa, reference, _ in path:  # every contrast level with the first grading
+    worse = 0
+    for kappa, reference, (_, kept) in path:  # the contrast levels in turn, with the first grading
+        if tried and kept < kappa - 0.1:
+            break  # the surrogate cannot keep that much: neither can the higher levels
         judge(kappa, reference, float(gradings[0]))
+        worse = worse + 1 if tried[-1][0].score < max(c.score for c, _ in tried) else 0
+        if worse == 2:
+            break  # past the best score twice in a row
     best = _best(tried)[0]
     reference = next(r for k, r, _ in path if k == best.kappa)
     for grading in gradings[1:]:  # then the other gradings at the best level

@@ -51,7 +51,7 @@ from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
 __all__ = ["Samples", "gather_samples", "surrogate", "fit_reference_path", "DEFAULT_KAPPAS"]
 
 #: Contrast levels of the path tried per stack.
-DEFAULT_KAPPAS = (0.4, 0.5, 0.58, 0.62, 0.66, 0.72)
+DEFAULT_KAPPAS = (0.2, 0.3, 0.4, 0.5, 0.58, 0.66, 0.75, 0.85, 0.95)
 #: Pixels the surrogate is evaluated on.
 SAMPLE_PIXELS = 2000
 #: Penalty per unit of contrast kept below the level asked for.

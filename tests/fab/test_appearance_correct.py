@@ -152,11 +152,12 @@ def judged(request, spot_path):
 @pytest.mark.slow
 def test_corrections_on_the_model_remove_much_of_what_light_and_medium_add_straight_on(judged):
     """Straight on, the corrected look is more uniform than the uncorrected one (adapted error
-    lower), keeps at least 0.4 of the object's contrast (the default used to keep 0.13) and is
-    structurally closer to the mesh (SSIM of lightness)."""
+    lower), keeps at least 0.3 of the object's contrast through the shipped tile's heavy veil
+    (the one-target default kept 0.13-0.2) and is structurally closer to the mesh (SSIM of
+    lightness)."""
     plain, corrected = judged
     assert corrected[0].errors.adapted_mean < plain[0].errors.adapted_mean
-    assert corrected[0].errors.contrast_kept >= 0.4
+    assert corrected[0].errors.contrast_kept >= 0.3
     assert corrected[0].errors.ssim_lightness > plain[0].errors.ssim_lightness
 
 

@@ -183,6 +183,7 @@ def test_the_choice_takes_the_best_score_it_measured(spot_choice):
         weights = np.array([2.0, 1.0, 1.0])
         error = float(np.dot(weights, [v["error"] for v in c.per_view]) / weights.sum())
         kept = float(np.dot(weights, [v["contrast_kept"] for v in c.per_view]) / weights.sum())
-        assert c.score == pytest.approx(min(kept, CONTRAST_CAP) - error / EXCHANGE, abs=1e-9)
+        ssim = float(np.dot(weights, [v["ssim_lightness"] for v in c.per_view]) / weights.sum())
+        assert c.score == pytest.approx(min(kept, CONTRAST_CAP) + ssim - error / EXCHANGE, abs=1e-9)
     top = max(c.score for c in tried)
     assert best.score >= top - 0.005
