@@ -65,6 +65,13 @@ own); the two agree at normal incidence for the veil, not for the light that rea
     air through the veil), and the profile's fitted model at the deepest layer. Writes
     ``compare.json`` and ``compare.md``.
 
+``judge``
+    judge path-traced renders of stacks (``stack`` mode) against the mesh the way the preview
+    judges the model's look: per view, the adapted CIEDE2000 less the geometry floor (the
+    uncorrected stack's printed colours in clear air, ``--floor-stack``), the contrast kept and
+    the SSIM of lightness; beside it the same for the model's look of the same stack
+    (:mod:`fab.appearance`, the tile's medium). Writes ``judge.json`` and ``judge.md``.
+
 Run ``python benchmarks/pathtrace_assembly.py bare --out DIR`` or ``python
 benchmarks/pathtrace_assembly.py stack STACK_DIR --assembly air-gap-loose-film --views "0,0;30,0"
 --grid 128 --spp 1024 --out DIR [--validate]``. Writes only into ``--out`` (default: a new
@@ -861,6 +868,14 @@ def parse_args(argv=None) -> argparse.Namespace:
     m.add_argument("--tile", default="borosilicate-4in", help="the air-gap tile profile")
     m.add_argument("--laminated-tile", default="borosilicate-4in-laminated", help="the laminated tile profile")
     m.add_argument("--out", type=Path, default=None, help="output folder (default: a new temporary folder)")
+
+    j = sub.add_parser("judge", help="path-traced renders of stacks judged against the mesh, beside the model")
+    j.add_argument("--stacks", nargs="+", type=Path, required=True, help="stack folders")
+    j.add_argument("--renders", nargs="+", type=Path, required=True, help="their stack-mode output folders")
+    j.add_argument("--floor-stack", type=Path, required=True, help="the uncorrected stack (the geometry floor)")
+    j.add_argument("--mesh", type=Path, default=ROOT / "examples" / "spot" / "spot_triangulated.obj")
+    j.add_argument("--grid", type=int, default=128, help="the renders' grid (stack mode's --grid)")
+    j.add_argument("--out", type=Path, default=None, help="output folder (default: a new temporary folder)")
     return p.parse_args(argv)
 
 
@@ -968,9 +983,73 @@ def run_compare(args) -> int:
     return 0
 
 
+def run_judge(args) -> int:
+    """Path-traced looks of stacks against the mesh, beside the model's (module docstring)."""
+    from fab import evaluate
+    from fab.appearance.judge import look_errors
+    from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
+    from fab.appearance.look import render_look
+    from fab.appearance.stack_look import look_layers, tile_airlight
+    from fab.colour import srgb_to_linear
+    from fab.exchange.mesh_files import load_mesh
+    from fab.exchange.stack_folder import read_stack
+
+    out = make_out(args.out, "pt_judge_")
+    floor_stack = read_stack(args.floor_stack)
+    floor_layers = look_layers(floor_stack.images, floor_stack.pixel_pitch_mm, args.grid)
+    z = np.asarray(floor_stack.z_mm, np.float64)
+    mesh = evaluate.mesh_in_stack_coordinates(floor_stack, load_mesh(args.mesh))
+    h, w = floor_layers.shape
+    result, lines = {"mesh": str(args.mesh), "floor_stack": str(args.floor_stack), "stacks": {}}, []
+    lines += ["| stack | view | added PT | added model | contrast kept PT | model | SSIM PT | model | "
+              "adapted PT | floor |", "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for stack_dir, render_dir in zip(args.stacks, args.renders):
+        stack = read_stack(stack_dir)
+        layers = look_layers(stack.images, stack.pixel_pitch_mm, args.grid)
+        model = tile_airlight(stack.tile)
+        surround = (stack.steps or {}).get("surround", 1.0)
+        if model is not None:
+            model = model.with_surround(surround)
+        cone = math.asin(1.0 / float(stack.tile["refractive_index"]))
+        lit = lit_fraction(layers.alpha, z, layers.pitch_mm, cone).with_fill(INTER_REFLECTION_FILL).resampled()
+        info = json.loads((Path(render_dir) / "stack_render.json").read_text())
+        rows = {}
+        for theta, phi in info["views"]:
+            name = view_name(theta, phi)
+            pt = np.load(Path(render_dir) / f"look_{name}.npy").astype(np.float32)
+            rgb, covered = evaluate.render_mesh(mesh, h, w, layers.pitch_mm, float(z[0]), theta, phi)
+            albedo = srgb_to_linear(rgb)
+            plain, cover = render_look(floor_layers.colour, floor_layers.alpha, np.ones_like(floor_layers.alpha), z,
+                                       floor_layers.pitch_mm, theta, phi, None)
+            _, coverage = render_look(layers.colour, layers.alpha, np.ones_like(layers.alpha), z, layers.pitch_mm,
+                                      theta, phi, None)
+            mask = covered & (coverage >= 0.5)
+            floor = look_errors(plain, albedo, covered & (cover >= 0.5), hue=False)[0].raw_mean
+            got = look_errors(pt, albedo, mask, hue=False)[0]
+            modelled, _ = render_look(layers.colour, layers.alpha, lit, z, layers.pitch_mm, theta, phi, model)
+            mod = look_errors(modelled, albedo, mask, hue=False)[0]
+            rows[name] = {"theta_deg": theta, "phi_deg": phi, "floor": floor,
+                          "path_traced": {"adapted": got.adapted_mean, "added": got.adapted_mean - floor,
+                                          "contrast_kept": got.contrast_kept, "ssim_lightness": got.ssim_lightness,
+                                          "von_kries": got.von_kries_mean},
+                          "model": {"adapted": mod.adapted_mean, "added": mod.adapted_mean - floor,
+                                    "contrast_kept": mod.contrast_kept, "ssim_lightness": mod.ssim_lightness}}
+            r = rows[name]
+            lines.append(f"| {Path(stack_dir).name} | {name} | {r['path_traced']['added']:.2f} | {r['model']['added']:.2f} | "
+                         f"{got.contrast_kept:.2f} | {mod.contrast_kept:.2f} | {got.ssim_lightness:.2f} | "
+                         f"{mod.ssim_lightness:.2f} | {got.adapted_mean:.2f} | {floor:.2f} |")
+        result["stacks"][str(stack_dir)] = {"renders": str(render_dir), "variant": info.get("variant"),
+                                            "spp": info.get("spp"), "views": rows}
+    (out / "judge.json").write_text(json.dumps(result, indent=1))
+    (out / "judge.md").write_text("\n".join(lines) + "\n")
+    print("\n".join(lines))
+    return 0
+
+
 def main(argv=None) -> int:
     args = parse_args(argv)
-    return {"bare": run_bare, "stack": run_stack, "coated": run_coated, "compare": run_compare}[args.mode](args)
+    return {"bare": run_bare, "stack": run_stack, "coated": run_coated, "compare": run_compare,
+            "judge": run_judge}[args.mode](args)
 
 
 if __name__ == "__main__":
