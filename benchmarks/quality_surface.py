@@ -174,26 +174,31 @@ def appearance_section(resolutions) -> list[str]:
     return [
         "## Appearance: how the stack looks through its glass", "",
         f"Measured by `benchmarks/quality_appearance.py` on every mesh found ({meshes}), 9 layers on "
-        "borosilicate-4in with its nominal airlight (A 0.5, sigma = beta = 0.0457/mm), mean-view projection "
-        "at its defaults. The look is the first-order model of DESIGN 4.8 (`fab.appearance`): each layer "
-        "lit by the room light inside the critical cone that gets past every layer in front at its own "
-        "distance, seen through the medium along the slanted path, black behind. Every correction is "
-        "applied to the same projected layers and rounded to 8 bits as a stack folder holds them.", "",
-        "- **raw**: mean CIEDE2000 of the look against the mesh albedo where both cover, per angle (mean "
-        "over phi 0/90/180/270 at 30 and 40 deg).",
-        "- **adapted**: the same after the per-channel gain and offset (linear RGB, least squares) that bring "
-        "the look closest to the albedo over the view.",
+        "borosilicate-4in with its nominal airlight (derived from Fresnel for air gaps and a loose film: "
+        "A 0.711, sigma 0.0378/mm, beta 0.0580/mm, surround 1), mean-view projection at its defaults. The "
+        "look is the first-order model of DESIGN 4.8 (`fab.appearance`): each layer lit by the room light "
+        "inside the critical cone that gets past every layer in front at its own distance, seen through "
+        "the medium along the slanted path, black behind. Every correction is applied to the same projected "
+        "layers and rounded to 8 bits as a stack folder holds them. Each cell is straight on / 30 / 40 deg "
+        "(mean over phi 0/90/180/270 at 30 and 40 deg).", "",
+        "- **contrast kept**: the look's L* spread (95th less 5th percentile) over the mesh albedo's, on the "
+        "pixels both cover (n/a for a flat albedo).",
+        "- **added**: the adapted CIEDE2000 less the floor: what the medium and the light add.",
+        "- **SSIM**: structural similarity of the look's L* against the albedo's.",
+        "- **adapted**: CIEDE2000 after the per-channel gain and offset (linear RGB, least squares) that "
+        "bring the look closest to the albedo over the view; **von Kries**: after a gain alone; **raw**: "
+        "as it is.",
         "- **floor**: raw CIEDE2000 of the *uncorrected* stack's printed colours in clear air: misregistration "
         "alone, which no colour correction removes.",
-        "- **added**: adapted less the floor: what the medium and the light add.",
         "- **hue p99**: 99th percentile of the adapted look's hue error (CIE LCh) against the colour each "
         "stack pixel was meant to show, over pixels whose chroma is above 10.",
         "- corrections: **none**; **paper** (divide by the flattened-occluder ambient occlusion, compress into "
-        "the fourth layer's range, clip); **look 0.5/3** (the look correction with a fixed shadow level 0.5 "
-        "and reference depth 3 layers); **look** (the default: shadow level and reference depth measured per "
-        "stack on the model, the values chosen in brackets); **look+refine** (`--refine`: refined over 9 "
-        "views at 0, 20 and 35 deg, which are not the views judged). Their cost is in docs/benchmarks.md.", "",
-        *tables, "### Against the issue's targets (512 px, default corrections)", "",
+        "the fourth layer's range, clip); **look one target** (the earlier default: one target for every "
+        "layer, shadow level and reference depth chosen per stack by the adapted error alone); **look** (the "
+        "default: depth-graded targets chosen per stack by the judge, the contrast level and grading chosen "
+        "in brackets). Their cost is in docs/benchmarks.md; the contrast/uniformity trade-off of every "
+        "setting is in docs/appearance.md.", "",
+        *tables, "### Against the contrast issue's targets (512 px, default corrections)", "",
         *verdict_lines(results, resolutions[0]), ""]
 
 
