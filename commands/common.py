@@ -24,7 +24,8 @@ class Progress:
         filled = int(round(width * done / total))
         bar = "#" * filled + "-" * (width - filled)
         end = "\n" if done == total else ""
-        sys.stderr.write(f"\r{stage:>10} [{bar}] layer {done}/{total}  {time.perf_counter() - self.start:6.1f} s{end}")
+        unit = "step" if stage.startswith("optimis") else "layer"
+        sys.stderr.write(f"\r{stage:>10} [{bar}] {unit} {done}/{total}  {time.perf_counter() - self.start:6.1f} s{end}")
         sys.stderr.flush()
 
     def say(self, text: str) -> None:

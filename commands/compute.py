@@ -79,6 +79,11 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                    help="look corrections: choose the printed colours that best match the model over "
                         "views across the cone (straight on, 20 and 35 deg at four azimuths) instead of "
                         "at the design angle alone; slower (see docs/quality.md)")
+    p.add_argument("--optimise", choices=["none", "views"], default="none",
+                   help="look corrections: 'views' then optimises where every layer prints and what it "
+                        "prints over views across the cone (straight on, 15-40 deg at several azimuths), "
+                        "for the oblique views; slow (minutes per stack, see docs/quality.md); default "
+                        "'none'")
     p.add_argument("--design-angle", type=float, dest="design_angle", metavar="DEG",
                    help="look corrections: view angle inside the medium the depth compensation is made "
                         f"for (default {LookCorrection().design_theta_deg:g})")
@@ -122,9 +127,9 @@ def _look_parameters(args: argparse.Namespace):
     given = {k: v for k, v in (("shadow_level", args.shadow_level), ("design_theta_deg", args.design_angle))
              if v is not None}
     graded = [name for name, v in (("--contrast", args.contrast), ("--grading", args.grading)) if v is not None]
-    if (given or args.refine or graded) and args.corrections != "look":
-        raise ValueError("--shadow-level, --contrast, --grading, --design-angle and --refine belong to "
-                         "--corrections look")
+    if (given or args.refine or graded or args.optimise != "none") and args.corrections != "look":
+        raise ValueError("--shadow-level, --contrast, --grading, --design-angle, --refine and --optimise "
+                         "belong to --corrections look")
     if graded and (args.shadow_level is not None or args.compress_layers is not None):
         raise ValueError(f"{' and '.join(graded)} shape depth-graded targets; --shadow-level and "
                          "--compress-layers fix one target for every layer instead: give one kind")
@@ -212,7 +217,7 @@ def _run_surface(args: argparse.Namespace) -> int:
                                                 ("reference_layers", args.compress_layers))
                        if given is None),
         targets="uniform" if (args.shadow_level is not None or args.compress_layers is not None) else "graded",
-        contrast=args.contrast, grading=args.grading)
+        contrast=args.contrast, grading=args.grading, optimise=args.optimise)
     progress.say(f"{Path(args.mesh).name}: {len(mesh.faces)} faces -> {args.layers} layers of "
                  f"{placement.width_px} x {placement.height_px} px on {tile.id} "
                  f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "

@@ -26,7 +26,8 @@ DEFAULT_TILE = "acrylic-100mm"
 _SURFACE_ONLY = {"method": "mean-view", "no_graphcut": False, "no_shadow_correction": False,
                  "no_absorption": False, "compress_layers": None, "default_colour": None,
                  "bake": "none", "corrections": "look", "shadow_level": None, "design_angle": None,
-                 "refine": False, "surround": None, "contrast": None, "grading": None}
+                 "refine": False, "surround": None, "contrast": None, "grading": None,
+                 "optimise": "none"}
 
 
 #: Volume-only options and their defaults: given with a mesh they are an error, not ignored.

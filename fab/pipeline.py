@@ -25,6 +25,7 @@ from fab.appearance.choose import (CONTRAST_CAP, DEFAULT_GRADINGS, DEFAULT_SHADO
 from fab.appearance.correct import LookCorrection, correct_to_targets, uniform_targets
 from fab.appearance.targets import LayerTargets
 from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
+from fab.appearance.optimise import OPTIMISE_MODES, OptimiseOptions, optimise_stack
 from fab.appearance.refine import RefineOptions, refine_over_views, refinement_views, view_targets
 from fab.colour import linear_to_srgb, to_uint8
 from fab.mesh import ColoredMesh
@@ -89,6 +90,14 @@ class SurfaceOptions:
         it among :data:`fab.appearance.reference.DEFAULT_KAPPAS`.
     grading : float or None
         Graded targets: the strength of the aerial perspective in [0, 1], instead of choosing it.
+    optimise : {"none", "views"}
+        Look corrections: after them, optimise where every layer prints and what it prints over
+        a set of views across the cone (:mod:`fab.appearance.optimise`), or not.
+    optimisation : OptimiseOptions
+        The optimisation's parameters.
+    optimise_max_px : int
+        Longest side of the grid the optimisation runs on (larger stacks are area-averaged onto
+        it and the result carried back to the print pixels).
     """
 
     method: str = "mean-view"
@@ -106,6 +115,9 @@ class SurfaceOptions:
     targets: str = "graded"
     contrast: float | None = None
     grading: float | None = None
+    optimise: str = "none"
+    optimisation: OptimiseOptions = field(default_factory=OptimiseOptions)
+    optimise_max_px: int = 512
 
     def look_parameters(self) -> LookCorrection:
         """The look correction with this stack's switches and reference depth."""
@@ -174,6 +186,12 @@ class SurfaceOptions:
                                   if k != "per_view"} for c in chosen["tried"]]
             steps["look"] = look
             steps["absorption"]["compress_layers"] = look["reference_layers"]
+        if self.corrections == "look":
+            steps["optimise"] = {"mode": self.optimise}
+            if self.optimise == "views":
+                o = asdict(self.optimisation)
+                o["rings"] = [list(r) for r in self.optimisation.rings]
+                steps["optimise"].update(o, max_px=self.optimise_max_px, **(notes or {}).get("optimise", {}))
         if self.absorption and self.airlight is not None:
             steps["absorption"].update({k: np.asarray(v).tolist() for k, v in asdict(self.airlight).items()})
         return steps
@@ -362,11 +380,23 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
 
         caster = SurfaceCaster(mesh_in_stack)
     colour = correct_layers(proj.alpha, proj.albedo, geometry, options, plan, seconds, notes, caster)
+    alpha = proj.alpha
+    if options.optimise not in OPTIMISE_MODES:
+        raise ValueError(f"unknown optimise mode {options.optimise!r}: expected one of {', '.join(OPTIMISE_MODES)}")
+    if options.optimise == "views" and options.corrections == "look" and alpha.shape[0] > 1:
+        t0 = time.perf_counter()
+        cone = geometry.theta_max_rad if options.light_cone_rad is None else options.light_cone_rad
+        alpha, colour, record = optimise_stack(
+            alpha, colour, mesh_in_stack, geometry.z_mm, geometry.pixel_pitch_mm,
+            options.airlight if options.absorption else None, cone, INTER_REFLECTION_FILL,
+            math.degrees(geometry.theta_max_rad), options.optimisation, options.optimise_max_px, progress)
+        notes["optimise"] = record
+        seconds["optimisation over views"] = time.perf_counter() - t0
     t0 = time.perf_counter()
     images = []
     for k in range(colour.shape[0]):
         rgba = np.zeros(colour.shape[1:3] + (4,), np.uint8)
-        rgba[..., 3] = to_uint8(proj.alpha[k])
+        rgba[..., 3] = to_uint8(alpha[k])
         inked = rgba[..., 3] > 0
         rgba[inked, :3] = to_uint8(linear_to_srgb(colour[k][inked]))
         images.append(rgba)

@@ -149,6 +149,62 @@ def working_grid(height: int, width: int, spacing_px: float,
     return max(1, int(round(height / cell))), max(1, int(round(width / cell)))
 
 
+
+@dataclass
+class ShearedFrame:
+    """The working frame of the lit fraction's integral (shared with its adjoint).
+
+    Attributes
+    ----------
+    offsets : (N, 2) float
+        Directions, lateral offset per mm of depth.
+    shift : (L, N, 2) float
+        Each layer's shift per direction, working cells (x, y).
+    reach, pad : int
+        Margin of the sheared frame and of the padded clear frames, cells.
+    region : (r0, r1, c0, c1)
+        Working cells that can be shaded: those with ink in front, grown by the reach.
+    clear : dict int -> (hh + 2 reach + 2 pad, ww + 2 reach + 2 pad) float32
+        ``1 - alpha`` of every occluding layer on the padded frame.
+    first : int
+        The first occluding layer.
+    """
+
+    offsets: np.ndarray
+    shift: np.ndarray
+    reach: int
+    pad: int
+    region: tuple
+    clear: dict
+    first: int
+
+
+def sheared_frame(coarse: np.ndarray, z: np.ndarray, pitch_mm: float, shape: tuple[int, int], cone_rad: float,
+                  directions: int) -> ShearedFrame:
+    """The frame of :func:`lit_fraction` for coverage ``coarse`` (L, h, w) on the working grid of a
+    print grid of ``shape``; at least one layer in front of the last has ink."""
+    L, h, w = coarse.shape
+    H, W = shape
+    ink = coarse[:-1].max(axis=0) > 0
+    # only the region that has ink in front, grown by the farthest reach of a shadow, is dark
+    offsets = sunflower_offsets(int(directions), float(cone_rad))
+    cell_mm = np.array([W / w, H / h]) * float(pitch_mm)  # working cell size along x and y
+    shift = (z - z[0])[:, None, None] * offsets[None, :, :] / cell_mm  # (L, N, 2) cells
+    reach = int(math.ceil(float(np.abs(shift).max()))) + 2
+    rows, cols = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
+    r0, r1 = max(0, rows[0] - reach), min(h, rows[-1] + 1 + reach)
+    c0, c1 = max(0, cols[0] - reach), min(w, cols[-1] + 1 + reach)
+    hh, ww = r1 - r0, c1 - c0
+    pad = reach + 1
+    occluders = [k for k in range(L - 1) if coarse[k].any()]
+    clear = {}
+    for k in occluders:  # 1 - alpha on a frame padded so every sheared read stays inside
+        t = np.ones((hh + 2 * reach + 2 * pad, ww + 2 * reach + 2 * pad), np.float32)
+        t[reach + pad:reach + pad + hh, reach + pad:reach + pad + ww] -= coarse[k, r0:r1, c0:c1]
+        clear[k] = t
+    return ShearedFrame(offsets, shift, reach, pad, (r0, r1, c0, c1), clear, occluders[0])
+
+
 def lit_fraction(alpha: np.ndarray, z_mm, pitch_mm: float, cone_rad: float,
                  directions: int = DEFAULT_DIRECTIONS, px_per_spacing: float = DEFAULT_PX_PER_SPACING,
                  progress: Progress | None = None) -> LitFraction:
@@ -190,25 +246,12 @@ def lit_fraction(alpha: np.ndarray, z_mm, pitch_mm: float, cone_rad: float,
     if L == 1 or not np.any(alpha[:-1]):
         return LitFraction(lit, (H, W), int(directions))
     coarse = np.stack([area_resize(alpha[k], h, w) for k in range(L)])
-    ink = coarse[:-1].max(axis=0) > 0
-    # only the region that has ink in front, grown by the farthest reach of a shadow, is dark
-    offsets = sunflower_offsets(int(directions), float(cone_rad))
-    cell_mm = np.array([W / w, H / h]) * float(pitch_mm)  # working cell size along x and y
-    shift = (z - z[0])[:, None, None] * offsets[None, :, :] / cell_mm  # (L, N, 2) cells
-    reach = int(math.ceil(float(np.abs(shift).max()))) + 2
-    rows, cols = np.flatnonzero(ink.any(axis=1)), np.flatnonzero(ink.any(axis=0))
-    r0, r1 = max(0, rows[0] - reach), min(h, rows[-1] + 1 + reach)
-    c0, c1 = max(0, cols[0] - reach), min(w, cols[-1] + 1 + reach)
+    frame = sheared_frame(coarse, z, pitch_mm, (H, W), cone_rad, directions)
+    offsets, shift, reach, pad, clear = frame.offsets, frame.shift, frame.reach, frame.pad, frame.clear
+    r0, r1, c0, c1 = frame.region
     hh, ww = r1 - r0, c1 - c0
-    pad = reach + 1
-    occluders = [k for k in range(L - 1) if coarse[k].any()]
-    clear = {}
-    for k in occluders:  # 1 - alpha on a frame padded so every sheared read stays inside
-        t = np.ones((hh + 2 * reach + 2 * pad, ww + 2 * reach + 2 * pad), np.float32)
-        t[reach + pad:reach + pad + hh, reach + pad:reach + pad + ww] -= coarse[k, r0:r1, c0:c1]
-        clear[k] = t
     total = np.zeros((L, hh, ww), np.float32)
-    first = occluders[0]
+    first = frame.first
     for n in range(offsets.shape[0]):
         through = None  # C on the sheared grid (hh + 2 reach, ww + 2 reach); None while all clear
         for k in range(first + 1, L):

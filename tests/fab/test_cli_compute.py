@@ -222,6 +222,8 @@ def test_assembly_typos_in_a_tile_file_are_refused_in_one_line(tmp_path, spot_pa
     (["--contrast", "0.5", "--shadow-level", "0.5"], "--shadow-level"),
     (["--grading", "0.5", "--compress-layers", "3"], "--compress-layers"),
     (["--contrast", "0.5", "--corrections", "paper"], "--corrections look"),
+    (["--optimise", "views", "--corrections", "paper"], "--corrections look"),
+    (["--optimise", "yes"], "--optimise"),
 ])
 def test_bad_target_options_are_refused_in_one_line(tmp_path, spot_path, capsys, args, needle):
     out = tmp_path / "out"
@@ -250,3 +252,29 @@ def test_target_options_are_mesh_options(tmp_path, capsys):
     out = tmp_path / "out"
     _refused_in_one_line(capsys, ["compute", str(ROOT / "examples" / "emri" / "emri_small.dcm"),
                                   "--out", str(out), "--contrast", "0.5", "--quiet"], out, "--contrast")
+
+
+def test_the_optimisation_is_a_mesh_option(tmp_path, capsys):
+    from testdata import ROOT
+
+    out = tmp_path / "out"
+    _refused_in_one_line(capsys, ["compute", str(ROOT / "examples" / "emri" / "emri_small.dcm"),
+                                  "--out", str(out), "--optimise", "views", "--quiet"], out, "--optimise")
+
+
+def test_the_optimisation_over_views_is_recorded_per_view(tmp_path, spot_path):
+    out = tmp_path / "optimised"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "4", "--resolution", "48",
+                 "--optimise", "views", "--quiet"]) == 0
+    steps = json.loads((out / "stack.json").read_text())["steps"]
+    record = steps["optimise"]
+    assert record["mode"] == "views" and record["coverage"] == "binary"
+    assert len(record["before"]) == len(record["after"]) == len(record["views"]) == 13
+    assert record["views"][0][:2] == [0.0, 0.0]
+    stack = read_stack(out)
+    alphas = np.stack([im[..., 3] for im in stack.images])
+    assert set(np.unique(alphas)) <= {0, 255}  # whole coverage: what the printers print
+    plain = tmp_path / "plain"
+    assert main(["compute", str(spot_path), "--out", str(plain), "--layers", "4", "--resolution", "48",
+                 "--quiet"]) == 0
+    assert json.loads((plain / "stack.json").read_text())["steps"]["optimise"] == {"mode": "none"}
