@@ -37,7 +37,7 @@ from dataclasses import dataclass, field
 from typing import Callable
 
 import numpy as np
-from scipy import optimize
+from scipy import ndimage, optimize
 
 from fab.absorption import AirlightModel
 from fab.appearance.look import back_depth_mm, medium_terms
@@ -91,6 +91,9 @@ class OptimiseOptions:
         Weight of ``mean alpha (1 - alpha)`` over the inked region in the binary solve.
     polish_iterations : int
         L-BFGS-B iterations of the colour on the thresholded coverage.
+    keep_salient : bool
+        Hold the coverage of salient pixels (:func:`salient_pixels`), so that salient seams are
+        no more than the min-cut left.
     """
 
     rings: tuple = ((15.0, 4, 1.0), (30.0, 4, 1.0), (40.0, 4, 1.0))
@@ -105,6 +108,7 @@ class OptimiseOptions:
     coverage: str = "binary"
     binary_weight: float = 0.05
     polish_iterations: int = 30
+    keep_salient: bool = True
 
 
 def optimisation_views(options: OptimiseOptions, theta_max_deg: float) -> list[tuple[float, float, float]]:
@@ -298,7 +302,7 @@ class OptimisedStack:
 def optimise_over_views(alpha: np.ndarray, colour: np.ndarray, aims: list[ViewAim], z_mm, pitch_mm: float,
                         model: AirlightModel | None, lit_of: LitFunction,
                         options: OptimiseOptions = OptimiseOptions(),
-                        progress: Progress | None = None) -> OptimisedStack:
+                        progress: Progress | None = None, frozen: np.ndarray | None = None) -> OptimisedStack:
     """Coverage and colour that minimise the objective over ``aims``, from the given stack.
 
     Parameters
@@ -317,6 +321,9 @@ def optimise_over_views(alpha: np.ndarray, colour: np.ndarray, aims: list[ViewAi
     options : OptimiseOptions
     progress : callable(stage, done, total), optional
         Called after every L-BFGS-B iteration.
+    frozen : (H, W) bool, optional
+        Pixels whose coverage stays as given on every layer (the salient features the min-cut
+        kept on one layer).
 
     Returns
     -------
@@ -334,13 +341,14 @@ def optimise_over_views(alpha: np.ndarray, colour: np.ndarray, aims: list[ViewAi
     binary = options.coverage == "binary"
     total = int(options.iterations) + (int(options.polish_iterations) if binary else 0)
     counter = _Steps(progress, total)
+    fixed = None if frozen is None else np.broadcast_to(np.asarray(frozen, bool), a.shape)
     a, K, stage = _solve(objective, lit_of, a, K, True, options.colour, options.iterations,
-                         options.binary_weight if binary else 0.0, n_inked, counter)
+                         options.binary_weight if binary else 0.0, n_inked, counter, fixed)
     record["stages"].append({"name": "coverage and colour", **stage})
     if binary:
         a = (a >= 0.5).astype(np.float32)
         a, K, stage = _solve(objective, lit_of, a, K, False, True, options.polish_iterations, 0.0, n_inked,
-                             counter)
+                             counter, None)
         record["stages"].append({"name": "colour on the binarised coverage", **stage})
     record["seconds"] = round(time.perf_counter() - t_start, 2)
     counter.finish()
@@ -364,8 +372,10 @@ class _Steps:
 
 
 def _solve(objective: StackObjective, lit_of: LitFunction, a: np.ndarray, K: np.ndarray, free_alpha: bool,
-           free_colour: bool, iterations: int, binary_weight: float, n_inked: int, counter: "_Steps"):
-    """One L-BFGS-B solve over the free variables; (alpha, colour, record of the stage)."""
+           free_colour: bool, iterations: int, binary_weight: float, n_inked: int, counter: "_Steps",
+           fixed: np.ndarray | None):
+    """One L-BFGS-B solve over the free variables (coverage held where ``fixed``); (alpha, colour,
+    record of the stage)."""
     L, H, W = a.shape
     n_a = a.size if free_alpha else 0
     evaluations = 0
@@ -396,12 +406,33 @@ def _solve(objective: StackObjective, lit_of: LitFunction, a: np.ndarray, K: np.
     if x0.size == 0 or iterations <= 0:
         return a, K, {"iterations": 0, "evaluations": 0}
     start = fun(x0)[0]
-    result = optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=optimize.Bounds(0.0, 1.0),
+    lower, upper = np.zeros_like(x0), np.ones_like(x0)
+    if free_alpha and fixed is not None:
+        held = np.flatnonzero(fixed.ravel())
+        lower[held] = upper[held] = x0[held]
+    result = optimize.minimize(fun, x0, jac=True, method="L-BFGS-B", bounds=optimize.Bounds(lower, upper),
                                callback=counter.step,
                                options={"maxiter": int(iterations), "maxcor": 10, "ftol": 1e-12, "gtol": 1e-12})
     a, K = unpack(result.x)
     return a.copy(), K.copy(), {"start": round(float(start), 6), "end": round(float(result.fun), 6),
                                 "iterations": int(result.nit), "evaluations": evaluations}
+
+
+def salient_pixels(alpha: np.ndarray, straight_on: ViewTarget, quantile: float = 0.9) -> np.ndarray:
+    """(H, W) bool: the pixels whose coverage the optimisation holds, so that no layer boundary
+    moves onto a salient feature. Salient as :func:`fab.seams.salient_seams` counts it (the top
+    ``1 - quantile`` of the straight-on image's saliency over the covered pixels), grown by one
+    pixel: a seam pixel is one whose neighbour shows another layer."""
+    from fab.colour import linear_to_srgb
+    from fab.graphcut import saliency
+    from fab.seams import front_layer_index
+
+    covered = front_layer_index(alpha) >= 0
+    if not covered.any():
+        return np.zeros(covered.shape, bool)
+    sal = saliency(linear_to_srgb(straight_on.albedo).astype(np.float32), covered, (5.0, 1.0))
+    salient = covered & (sal >= float(np.quantile(sal[covered], quantile)))
+    return ndimage.binary_dilation(salient, np.ones((3, 3), bool))
 
 
 def _upsample_bilinear(image: np.ndarray, height: int, width: int) -> np.ndarray:
@@ -492,10 +523,12 @@ def optimise_stack(alpha: np.ndarray, colour: np.ndarray, mesh_in_stack, z_mm, p
     looks0 = [render_look(k0, a0, lit0, z, pitch, t, p, model) for t, p, _ in views]
     spacing_px = float(np.mean(np.diff(z))) / pitch if L > 1 else 0.0
     aims = judged_aims(meshes, [wt for *_, wt in views], [lk for lk, _ in looks0], [c for _, c in looks0], spacing_px)
-    result = optimise_over_views(a0, k0, aims, z, pitch, model, lit_of, options, progress)
+    frozen = salient_pixels(a0, meshes[0]) if options.keep_salient else None
+    result = optimise_over_views(a0, k0, aims, z, pitch, model, lit_of, options, progress, frozen)
     looks1 = [render_look(result.colour, result.alpha, result.lit, z, pitch, t, p, model) for t, p, _ in views]
     record = dict(result.record)
     record["grid_px"] = [int(h), int(w)]
+    record["salient_px_held"] = 0 if frozen is None else int(frozen.sum())
     record["before"] = _judged_views(aims, meshes, looks0)
     record["after"] = _judged_views(aims, meshes, looks1)
     if (h, w) == (H, W):

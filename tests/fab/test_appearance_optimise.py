@@ -98,7 +98,8 @@ def test_a_binary_solve_gives_the_printers_whole_coverage(small_stack):
 def test_the_optimised_spot_looks_better_to_the_judge_from_views_it_was_not_solved_for():
     """Spot, 9 layers at 96 px: judged by the appearance model (render_look and CIEDE2000 after the
     judge's adaptation) from views between the optimiser's azimuths, with the lit fraction of the
-    new coverage at the judge's own resolution; no more cracks than before."""
+    new coverage at the judge's own resolution; no more cracks and no more salient seams than
+    before."""
     from fab.appearance.lit import INTER_REFLECTION_FILL
     from fab.appearance.score import mesh_views, score_looks
     from fab.evaluate import score_view
@@ -132,6 +133,15 @@ def test_the_optimised_spot_looks_better_to_the_judge_from_views_it_was_not_solv
     after, cracks_after = judge(alpha1, colour1)
     assert after < before - 0.2
     assert cracks_after <= cracks_before
+    # salient features stay on one layer: no more salient seams than the min-cut left
+    from fab.evaluate import render_mesh
+    from fab.seams import salient_seams
+
+    rgb, _ = render_mesh(mesh, g.height_px, g.width_px, g.pixel_pitch_mm, float(g.z_mm[0]), 0.0, 0.0)
+    seams_before = salient_seams(proj.alpha, rgb)
+    seams_after = salient_seams(alpha1, rgb, threshold=seams_before.threshold)
+    assert record["salient_px_held"] > 0
+    assert seams_after.salient_seam_px <= seams_before.salient_seam_px
 
 
 def test_a_large_stack_is_optimised_on_a_coarse_grid_and_carried_back_to_its_pixels():
