@@ -197,7 +197,8 @@ def appearance_section(resolutions) -> list[str]:
         "layer, shadow level and reference depth chosen per stack by the adapted error alone); **look** (the "
         "default: depth-graded targets chosen per stack by the judge, the contrast level and grading chosen "
         "in brackets). Their cost is in docs/benchmarks.md; the contrast/uniformity trade-off of every "
-        "setting is in docs/appearance.md.", "",
+        "setting is in docs/appearance.md. The optimisation over views (`--optimise views`) against "
+        "`--optimise none` is in docs/quality_optimise.md (`benchmarks/quality_optimise.py`).", "",
         *tables, "### Against the contrast issue's targets (512 px, default corrections)", "",
         *verdict_lines(results, resolutions[0]), ""]
 

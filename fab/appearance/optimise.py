@@ -47,7 +47,8 @@ from fab.appearance.lit_adjoint import LitWithAdjoint
 from fab.evaluate import band_px, layer_offsets, overlap_slices, silhouette_bands
 
 __all__ = ["OptimiseOptions", "OptimisedStack", "optimisation_views", "judged_aims", "ViewAim", "StackObjective",
-           "optimise_over_views", "OPTIMISE_MODES", "COVERAGES"]
+           "optimise_over_views", "optimise_stack", "fill_unprinted", "salient_pixels",
+           "OPTIMISE_MODES", "COVERAGES"]
 
 #: ``--optimise``: over a set of views across the cone, or not at all.
 OPTIMISE_MODES = ("views", "none")
@@ -214,10 +215,34 @@ class StackObjective:
         eps = np.float32(options.eps)
         self.f_target = [np.cbrt(a.target + eps) for a in aims]
 
-    def _on_output(self, v: int, k: int):
-        dr, dc = self.shifts[v][k]
-        rows, cols = overlap_slices(self.H, int(dr)), overlap_slices(self.W, int(dc))
-        return rows, cols
+    def _box(self, v: int, alpha: np.ndarray) -> tuple[int, int, int, int]:
+        """Output rows and columns [r0, r1) x [c0, c1) of view v where anything can matter: the
+        silhouette dilated by the ghost band, and every pixel that sees ink now (ink elsewhere
+        has no gradient, so it cannot grow there)."""
+        keep = ~self.aims[v].outside
+        rows, cols = [np.flatnonzero(keep.any(axis=1))], [np.flatnonzero(keep.any(axis=0))]
+        for k in range(self.L):
+            inked = alpha[k] > 0
+            if not inked.any():
+                continue
+            dr, dc = self.shifts[v][k]
+            rows.append(np.flatnonzero(inked.any(axis=1)) - int(dr))
+            cols.append(np.flatnonzero(inked.any(axis=0)) - int(dc))
+        rows, cols = np.concatenate(rows), np.concatenate(cols)
+        if rows.size == 0 or cols.size == 0:
+            return 0, 0, 0, 0
+        r0, r1 = max(int(rows.min()), 0), min(int(rows.max()) + 1, self.H)
+        c0, c1 = max(int(cols.min()), 0), min(int(cols.max()) + 1, self.W)
+        return r0, max(r1, r0), c0, max(c1, c0)
+
+    @staticmethod
+    def _span(lo: int, hi: int, n: int, shift: int):
+        """(box-relative output slice, layer slice) of output indices [lo, hi) that see layer
+        index ``i + shift`` inside [0, n), or None."""
+        a, b = max(lo, -shift), min(hi, n - shift)
+        if b <= a:
+            return None
+        return slice(a - lo, b - lo), slice(a + shift, b + shift)
 
     def value_and_grad(self, alpha: np.ndarray, colour: np.ndarray,
                        lit: np.ndarray) -> tuple[float, np.ndarray, np.ndarray, np.ndarray]:
@@ -229,52 +254,66 @@ class StackObjective:
         eps = np.float32(self.options.eps)
         g_alpha = np.zeros((L, H, W), np.float32)
         g_colour = np.zeros((L, H, W, 3), np.float32)
+        mu_c, mu_g = self.options.crack_weight, self.options.ghost_weight
         total = 0.0
         for v, aim in enumerate(self.aims):
             transmit, air, air_back = self.terms[v]
-            A = np.zeros((L, H, W), np.float32)
-            C = np.zeros((L, H, W, 3), np.float32)
+            r0, r1, c0, c1 = self._box(v, alpha)
+            h, w = r1 - r0, c1 - c0
+            if h == 0 or w == 0:
+                continue
+            A = np.zeros((L, h, w), np.float32)
+            C = np.zeros((L, h, w, 3), np.float32)
             slices = []
             for k in range(L):
-                rows, cols = self._on_output(v, k)
+                dr, dc = self.shifts[v][k]
+                rows, cols = self._span(r0, r1, H, int(dr)), self._span(c0, c1, W, int(dc))
                 slices.append((rows, cols))
                 if rows is None or cols is None:
                     continue
                 A[k, rows[0], cols[0]] = alpha[k, rows[1], cols[1]]
                 C[k, rows[0], cols[0]] = (colour[k, rows[1], cols[1]] * lit[k, rows[1], cols[1], None]
                                           * transmit[k] + air[k])
-                C[k][A[k] == 0] = 0.0
-            T = np.empty((L + 1, H, W), np.float32)
+            T = np.empty((L + 1, h, w), np.float32)
             T[0] = 1.0
             for k in range(L):
                 T[k + 1] = T[k] * (1.0 - A[k])
             out = np.einsum("khw,khwc->hwc", T[:L] * A, C) + T[L][..., None] * air_back
             acc = 1.0 - T[L]
-            cov, outside = aim.covered, aim.outside
+            cov, outside = aim.covered[r0:r1, c0:c1], aim.outside[r0:r1, c0:c1]
             f_out = np.cbrt(out + eps)
-            diff = np.where(cov[..., None], f_out - self.f_target[v], 0.0)
-            mu_c, mu_g = self.options.crack_weight, self.options.ghost_weight
+            diff = np.where(cov[..., None], f_out - self.f_target[v][r0:r1, c0:c1], 0.0)
             crack = np.where(cov, 1.0 - acc, 0.0)
             ghost = np.where(outside, acc, 0.0)
             n = self.norm[v]
             total += n * float(np.sum(diff * diff) + mu_c * np.sum(crack * crack) + mu_g * np.sum(ghost * ghost))
+            # rays outside the box see no ink: their ghost and crack terms are constants
+            total += n * mu_c * float(np.count_nonzero(aim.covered) - np.count_nonzero(cov))
             g_out = (n * 2.0 * diff / (3.0 * f_out * f_out)).astype(np.float32)
-            # d acc / d a_k = T_k prod_{j>k}(1 - a_j) = T_L / (1 - a_k): carried as R_k back to front
+            # d acc / d a_k = T_k prod_{j>k}(1 - a_j): carried as R back to front
             g_acc = (n * 2.0 * (mu_g * ghost - mu_c * crack)).astype(np.float32)
-            S = np.broadcast_to(air_back, (H, W, 3)).astype(np.float32)
-            R = np.ones((H, W), np.float32)  # prod_{j>k} (1 - a_j)
+            S = np.empty((h, w, 3), np.float32)
+            S[...] = air_back
+            R = np.ones((h, w), np.float32)  # prod_{j>k} (1 - a_j)
             for k in range(L - 1, -1, -1):
                 rows, cols = slices[k]
-                gA = T[k] * (np.sum(g_out * (C[k] - S), axis=2) + g_acc * R)
-                gC = (T[k] * A[k])[..., None] * g_out
-                S = A[k][..., None] * C[k] + (1.0 - A[k])[..., None] * S
-                R = R * (1.0 - A[k])
                 if rows is None or cols is None:
+                    S *= (1.0 - A[k])[..., None]
+                    S += A[k][..., None] * C[k]
+                    R *= 1.0 - A[k]
                     continue
-                g_alpha[k, rows[1], cols[1]] += gA[rows[0], cols[0]]
-                seen = gC[rows[0], cols[0]] * transmit[k]
-                g_colour[k, rows[1], cols[1]] += seen * lit[k, rows[1], cols[1], None]
-                g_lit[k, rows[1], cols[1]] += np.sum(seen * colour[k, rows[1], cols[1]], axis=2)
+                out_r, out_c, lay_r, lay_c = rows[0], cols[0], rows[1], cols[1]
+                Ck, Sk, gk = C[k, out_r, out_c], S[out_r, out_c], g_out[out_r, out_c]
+                gA = np.einsum("hwc,hwc->hw", gk, Ck) - np.einsum("hwc,hwc->hw", gk, Sk)
+                gA += g_acc[out_r, out_c] * R[out_r, out_c]
+                gA *= T[k, out_r, out_c]
+                g_alpha[k, lay_r, lay_c] += gA
+                seen = gk * ((T[k, out_r, out_c] * A[k, out_r, out_c])[..., None] * transmit[k])
+                g_colour[k, lay_r, lay_c] += seen * lit[k, lay_r, lay_c, None]
+                g_lit[k, lay_r, lay_c] += np.einsum("hwc,hwc->hw", seen, colour[k, lay_r, lay_c])
+                S *= (1.0 - A[k])[..., None]
+                S += A[k][..., None] * C[k]
+                R *= 1.0 - A[k]
         return total, g_alpha, g_colour, g_lit
 
 
@@ -297,6 +336,20 @@ class OptimisedStack:
     colour: np.ndarray
     lit: np.ndarray
     record: dict = field(default_factory=dict)
+
+
+def fill_unprinted(colour: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(L, H, W, 3) float32: the colour with every unprinted pixel given the colour of the nearest
+    printed pixel of its layer, so that coverage grown there starts from a colour its
+    neighbourhood shows (the gradient in coverage sees what printing there would add)."""
+    out = np.array(colour, np.float32, copy=True)
+    for k in range(alpha.shape[0]):
+        inked = alpha[k] > 0
+        if inked.all() or not inked.any():
+            continue
+        _, (rows, cols) = ndimage.distance_transform_edt(~inked, return_indices=True)
+        out[k] = out[k][rows, cols]
+    return out
 
 
 def optimise_over_views(alpha: np.ndarray, colour: np.ndarray, aims: list[ViewAim], z_mm, pitch_mm: float,
@@ -330,7 +383,7 @@ def optimise_over_views(alpha: np.ndarray, colour: np.ndarray, aims: list[ViewAi
     OptimisedStack
     """
     a = np.clip(np.asarray(alpha, np.float32), 0.0, 1.0).copy()
-    K = np.clip(np.asarray(colour, np.float32), 0.0, 1.0).copy()
+    K = fill_unprinted(np.clip(np.asarray(colour, np.float32), 0.0, 1.0), a)
     t_start = time.perf_counter()
     objective = StackObjective(aims, z_mm, pitch_mm, model, a.shape, options)
     n_inked = max(int(np.count_nonzero(a)), 1)

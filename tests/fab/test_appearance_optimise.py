@@ -164,3 +164,34 @@ def test_a_large_stack_is_optimised_on_a_coarse_grid_and_carried_back_to_its_pix
     changed = alpha1 != proj.alpha
     cells = changed.reshape(5, 32, 2, 32, 2).any(axis=(2, 4))
     assert changed.sum() <= 4 * cells.sum()
+
+
+def test_the_objective_is_the_look_of_render_look_judged_pixel_by_pixel():
+    """The objective's value against one computed from render_look's looks (ink in a corner of
+    the grid, so the objective's box around what matters is smaller than the grid)."""
+    from scipy import ndimage
+
+    from fab.appearance.look import render_look
+
+    rng = np.random.default_rng(11)
+    L, H, W = 4, 30, 36
+    z = np.array([0.5, 3.0, 5.5, 8.0])
+    alpha = np.zeros((L, H, W), np.float32)
+    alpha[:, 4:14, 5:17] = rng.uniform(0.0, 1.0, (L, 10, 12))
+    colour = rng.uniform(0.0, 1.0, (L, H, W, 3)).astype(np.float32)
+    lit = rng.uniform(0.3, 1.0, (L, H, W)).astype(np.float32)
+    covered = np.zeros((H, W), bool)
+    covered[5:13, 6:16] = True
+    outside = ~ndimage.binary_dilation(covered, iterations=2)
+    options = OptimiseOptions()
+    aims = [ViewAim(t, p, wt, rng.uniform(0.05, 0.8, (H, W, 3)).astype(np.float32), covered, outside)
+            for t, p, wt in ((0.0, 0.0, 1.5), (30.0, 45.0, 0.5), (40.0, 200.0, 0.5))]
+    value = StackObjective(aims, z, 0.5, MODEL, alpha.shape, options).value_and_grad(alpha, colour, lit)[0]
+    expected = 0.0
+    for aim in aims:
+        look, acc = render_look(colour, alpha, lit, z, 0.5, aim.theta_deg, aim.phi_deg, MODEL)
+        f = np.cbrt(look.astype(np.float64) + options.eps) - np.cbrt(aim.target.astype(np.float64) + options.eps)
+        terms = (np.sum(f[covered] ** 2) + options.crack_weight * np.sum((1 - acc[covered]) ** 2)
+                 + options.ghost_weight * np.sum(acc[outside] ** 2))
+        expected += aim.weight / sum(a.weight for a in aims) / covered.sum() * terms
+    assert value == pytest.approx(expected, rel=1e-4)
