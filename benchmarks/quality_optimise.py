@@ -6,7 +6,8 @@ Both stacks come from the same projection and the same depth-graded colours; the
 is solved at the stack's own resolution. Each is judged as :mod:`quality_appearance` judges
 (8-bit colour, the lit fraction of its own coverage at the judge's 1024 directions, straight on
 and at 30 and 40 deg at four azimuths: views the optimiser's rings do not all share), and cracks
-and ghosts as :mod:`quality_surface` counts them. ``--figure DIR`` writes Spot's look at 40 deg
+and ghosts as :mod:`quality_surface` counts them. The hue p99 is the adapted look's hue error
+against the mesh (misregistration included), so a tint the adaptation forgives still shows. ``--figure DIR`` writes Spot's look at 40 deg
 before and after. Reports go to ``--out`` only.
 
     python benchmarks/quality_optimise.py --resolution 512 --meshes Spot Bob --out report.md --figure DIR
@@ -112,8 +113,8 @@ def main(argv=None) -> int:
     lines = [f"### Optimisation over views ({args.resolution} px, 9 layers, borosilicate-4in, "
              f"coverage {args.coverage}, {args.iterations} iterations)", "",
              "| mesh | stack | added 0 / 30 / 40 | p95 0 / 30 / 40 | contrast kept 0 / 30 / 40 | "
-             "cracks % 0 / 30 / 40 | ghosts % 0 / 30 / 40 | salient seams | s |",
-             "|---|---|---|---|---|---|---|---|---|"]
+             "hue p99 0 / 30 / 40 | cracks % 0 / 30 / 40 | ghosts % 0 / 30 / 40 | salient seams | s |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
     notes = []
     for name, path, view in qa.MESHES:
         if name not in args.meshes or not path.is_file():
@@ -131,7 +132,7 @@ def main(argv=None) -> int:
         per_layer = seconds / (alpha1.shape[0] * alpha1.shape[1] * alpha1.shape[2] / 1024 ** 2)
         for label, s, sec in (("none", base, 0.0), ("views", opt, seconds)):
             lines.append(f"| {name} ({view}) | {label} | {qa.fmt(s['added'])} | {qa.fmt(s['p95'], 1)} | "
-                         f"{qa.fmt(s['kept'])} | {qa.fmt(s['cracks'])} | {qa.fmt(s['ghosts'])} | "
+                         f"{qa.fmt(s['kept'])} | {qa.fmt(s['hue'], 1)} | {qa.fmt(s['cracks'])} | {qa.fmt(s['ghosts'])} | "
                          f"{s['salient_seams']} | {sec:.0f} |")
             qa.log(lines[-1])
         notes.append(f"- {name}: " + "; ".join(verdicts(base, opt, per_layer)) + ".")

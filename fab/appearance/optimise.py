@@ -17,7 +17,7 @@ a viewer walks around the stack, is
 with ``f(x) = (x + eps)^(1/3)`` per channel (a lightness-like scale, so that a dark slot weighs
 what the eye sees of it), ``acc = 1 - T_L`` the coverage met along the ray, and the target of a
 covered pixel the mesh's own colour there brought into the starting look's light level and
-contrast by the judge's adaptation (:func:`judged_aims`). The crack term keeps every ray that meets
+contrast by a grey gain and offset (:func:`judged_aims`). The crack term keeps every ray that meets
 the mesh on printed pixels; the ghost term keeps ink off rays that miss it.
 
 **Gradients** are analytic. Front to back gives ``T_k``; back to front the light seen behind
@@ -42,11 +42,10 @@ from scipy import ndimage, optimize
 from fab.absorption import AirlightModel
 from fab.appearance.look import back_depth_mm, medium_terms
 from fab.appearance.refine import ViewTarget
-from fab.appearance.judge import fit_gain_offset
 from fab.appearance.lit_adjoint import LitWithAdjoint
 from fab.evaluate import band_px, layer_offsets, overlap_slices, silhouette_bands
 
-__all__ = ["OptimiseOptions", "OptimisedStack", "optimisation_views", "judged_aims", "ViewAim", "StackObjective",
+__all__ = ["OptimiseOptions", "OptimisedStack", "optimisation_views", "judged_aims", "grey_gain_offset", "ViewAim", "StackObjective",
            "optimise_over_views", "optimise_stack", "fill_unprinted", "salient_pixels",
            "OPTIMISE_MODES", "COVERAGES"]
 
@@ -148,10 +147,24 @@ class ViewAim:
     outside: np.ndarray
 
 
+def grey_gain_offset(look: np.ndarray, albedo: np.ndarray) -> tuple[float, float]:
+    """One gain and one offset for all three channels (least squares, linear RGB) that bring
+    ``look`` (N, 3) closest to ``albedo`` (N, 3): ``albedo ~ gain * look + offset``. Grey, so
+    that a target derived from it keeps the albedo's hue (a per-channel fit would forgive, and
+    so aim at, a tinted look)."""
+    x = np.asarray(look, np.float64).ravel()
+    y = np.asarray(albedo, np.float64).ravel()
+    if x.size == 0 or float(np.var(x)) < 1e-12:
+        return 1.0, float(np.mean(y - x)) if x.size else 0.0
+    gain = float(np.mean((x - x.mean()) * (y - y.mean()))) / float(np.var(x))
+    gain = gain if gain > 1e-3 else 1.0
+    return gain, float(y.mean() - gain * x.mean())
+
+
 def judged_aims(meshes: list[ViewTarget], weights, looks, coverages, spacing_px: float) -> list[ViewAim]:
-    """Each view's target: the look that the judge's adaptation of the starting stack's look
-    (:func:`fab.appearance.judge.fit_gain_offset`, per channel, fitted where the stack covers the
-    mesh) maps onto the mesh's colour exactly, ``(albedo - offset) / gain``.
+    """Each view's target: the look that a grey adaptation of the starting stack's look (one
+    gain and one offset, :func:`grey_gain_offset`, fitted where the stack covers the mesh) maps
+    onto the mesh's colour exactly, ``(albedo - offset) / gain``.
 
     Aiming there leaves the starting look's light level and contrast as they are (the judge
     forgives them, and the depth-graded targets chose them) and spends the optimisation on what the
@@ -174,8 +187,7 @@ def judged_aims(meshes: list[ViewTarget], weights, looks, coverages, spacing_px:
     out = []
     for mesh, weight, look, coverage in zip(meshes, weights, looks, coverages):
         mask = mesh.covered & (np.asarray(coverage) >= 0.5)
-        gain, offset = fit_gain_offset(np.asarray(look)[mask], mesh.albedo[mask])
-        gain = np.where(gain > 1e-3, gain, 1.0)
+        gain, offset = grey_gain_offset(np.asarray(look)[mask], mesh.albedo[mask])
         target = np.where(mesh.covered[..., None], (mesh.albedo - offset) / gain, 0.0)
         _, dilated = silhouette_bands(mesh.covered, band_px(spacing_px, mesh.theta_deg))
         out.append(ViewAim(mesh.theta_deg, mesh.phi_deg, float(weight),
