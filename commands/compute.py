@@ -81,9 +81,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "at the design angle alone; slower (see docs/quality.md)")
     p.add_argument("--optimise", choices=["none", "views"], default="none",
                    help="look corrections: 'views' then optimises where every layer prints and what it "
-                        "prints over views across the cone (straight on, 15-40 deg at several azimuths), "
-                        "for the oblique views; slow (minutes per stack, see docs/quality.md); default "
-                        "'none'")
+                        "prints over views across the cone (straight on, 15-40 deg at several azimuths); "
+                        "an experiment, minutes per stack, its gain in the model not yet confirmed in a "
+                        "path tracer (docs/appearance.md); default 'none'")
     p.add_argument("--design-angle", type=float, dest="design_angle", metavar="DEG",
                    help="look corrections: view angle inside the medium the depth compensation is made "
                         f"for (default {LookCorrection().design_theta_deg:g})")
