@@ -39,7 +39,7 @@ def error_of(path) -> str:
 def test_shipped_flatbeds_load_with_the_papers_numbers():
     durst, dcs = load_printer("durst-rho-uv"), load_printer("dcs-directjet-1309")
     assert isinstance(durst, FlatbedProfile) and isinstance(dcs, FlatbedProfile)
-    assert durst.tiles == ("leadfree-glass-6in",) and dcs.tiles == ("acrylic-100mm",)
+    assert durst.tiles == ("leadfree-glass-6in", "acrylic-300mm") and dcs.tiles == ("acrylic-100mm",)
     assert 180 <= durst.estimate_seconds("leadfree-glass-6in") <= 240       # 3-4 min per layer
     assert 16 * dcs.estimate_seconds("acrylic-100mm") <= 20 * 60 <= 20 * dcs.estimate_seconds(
         "acrylic-100mm") + 1e-9                                          # ~20 min for 16-20

@@ -18,11 +18,11 @@ from profiles.loader import user_profile_dir
 SHIPPED = Path(str(importlib.resources.files("profiles") / "tiles"))
 SHIPPED_FILES = sorted(p for p in SHIPPED.glob("*.toml") if not p.name.startswith("_"))
 EXPECTED_IDS = {"borosilicate-4in", "borosilicate-4in-laminated", "polycarbonate-6in",
-                "leadfree-glass-6in", "acrylic-100mm"}
+                "leadfree-glass-6in", "acrylic-100mm", "acrylic-300mm"}
 #: How each shipped tile is assembled: (assembly, film mounting).
 ASSEMBLED = {"borosilicate-4in": ("air-gap", "loose"), "borosilicate-4in-laminated": ("laminated", "bonded"),
              "polycarbonate-6in": ("air-gap", "loose"), "leadfree-glass-6in": ("air-gap", None),
-             "acrylic-100mm": ("air-gap", None)}
+             "acrylic-100mm": ("air-gap", None), "acrylic-300mm": ("air-gap", None)}
 
 GOOD = """\
 schema = 1
