@@ -44,6 +44,8 @@ Public objects: :class:`HotFolderTileDriver`, :class:`Escp2TileDriver`,
 
 from __future__ import annotations
 
+import contextlib
+
 import secrets
 import tempfile
 import time
@@ -354,6 +356,17 @@ class HotFolderTileDriver(_FlatbedBase):
         if found.state in ("printed", "rejected"):
             self._discard(layout, device_job)
         return SendVerdict(found.state if found.final else "unknown", found.text)
+
+    def forget_send(self, device_job: dict) -> None:
+        """Remove the tombstones of a send the job's journal no longer refers to (it was sent
+        again under a new job id, or the job is finished): they exist so that a later look can
+        tell "withdrawn" from "taken by the RIP", and nothing looks at that send again."""
+        from drivers.hotfolder.settle import tombstone_path
+
+        layout = self._layout_of(device_job)
+        for name in device_job.get("files", []):
+            with contextlib.suppress(FileNotFoundError):
+                tombstone_path(layout, str(name)).unlink()
 
     def _withdrawn(self, exc: TransportTimeout, layout, names: list[str]) -> TransportTimeout:
         """Take the job's files back out of the input folder after a timeout (ticket first, so

@@ -87,6 +87,20 @@ def save_journal(journal: Journal, path: Path) -> None:
     count_save()
 
 
+def forget_send(driver: object, device_job: dict) -> None:
+    """Let the driver drop the device records of a send the journal no longer needs (a hot
+    folder's tombstones: see :meth:`drivers.flatbed.tile_driver.HotFolderTileDriver.forget_send`).
+    Called only after the journal that stops referring to it is saved; a cleanup that fails
+    leaves records behind and changes nothing else."""
+    forget = getattr(driver, "forget_send", None)
+    if forget is None:
+        return
+    try:
+        forget(device_job)
+    except Exception:  # noqa: BLE001 - leftover records are harmless
+        pass
+
+
 def settle_tile(journal: Journal, index: int, driver: object) -> SendVerdict | None:
     """Ask the driver's device what became of tile ``index``'s last send and apply a conclusive
     answer (:meth:`Journal.settle`). None when the driver keeps no records or the tile has no
@@ -213,6 +227,9 @@ class JobRunner:
                 return step
             result.printed.append(t.index)
             result.seconds[t.index] = self._last_seconds
+        for t in self.journal.tiles:             # settled for good: nothing asks about them again
+            if t.device_job is not None:
+                forget_send(self.driver, t.device_job)
         done = sum(t.state == "done" for t in self.journal.tiles)
         skipped = sum(t.state == "skipped" for t in self.journal.tiles)
         result.message = (f"all {n} tiles finished: {done} printed"
@@ -257,9 +274,12 @@ class JobRunner:
                     job = begin(prepared) if begin is not None else None
                 except (ValueError, OSError) as exc:
                     return RunResult("bad-input", EXIT_INPUT, f"cannot send tile {i}: {exc}", i)
+                earlier = self.journal.tile(i).device_job
                 self.journal.transition(i, "sending", note=f"to {self.driver.device}")
                 self.journal.record_device_job(i, job)   # journalled before anything is sent
                 self.save()
+                if earlier is not None and earlier != job:
+                    forget_send(self.driver, earlier)    # no longer in the journal: never asked again
                 self._pass, self._started = None, self.clock()
                 extra = {} if job is None else {"device_job": job}
                 try:

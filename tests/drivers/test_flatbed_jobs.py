@@ -96,6 +96,8 @@ def test_ctrl_c_while_the_rip_is_paused_withdraws_the_tile_and_resume_prints_it_
         assert code == 0, err                                           # no decision needed
     assert_each_tile_printed_once(summary, hot, [0, 1, 2, 3, 4])
     assert len(rip.finished) == 5
+    # the withdrawn send's tombstones went once the journal stopped needing them
+    assert list((hot / ".multilayer-staging").glob("*.withdrawn")) == []
 
 
 def test_ctrl_c_while_the_rip_processes_is_settled_from_its_success_folder(
