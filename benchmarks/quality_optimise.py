@@ -7,8 +7,8 @@ is solved at the stack's own resolution. Each is judged as :mod:`quality_appeara
 (8-bit colour, the lit fraction of its own coverage at the judge's 1024 directions, straight on
 and at 30 and 40 deg at four azimuths: views the optimiser's rings do not all share), and cracks
 and ghosts as :mod:`quality_surface` counts them. The hue p99 is the adapted look's hue error
-against the mesh (misregistration included), so a tint the adaptation forgives still shows. ``--figure DIR`` writes Spot's look at 40 deg
-before and after. Reports go to ``--out`` only.
+against the mesh (misregistration included), so a tint the adaptation forgives still shows.
+``--figure DIR`` writes Spot's look at 40 deg before and after. Reports go to ``--out`` only.
 
     python benchmarks/quality_optimise.py --resolution 512 --meshes Spot Bob --out report.md --figure DIR
 """
@@ -132,7 +132,8 @@ def main(argv=None) -> int:
         per_layer = seconds / (alpha1.shape[0] * alpha1.shape[1] * alpha1.shape[2] / 1024 ** 2)
         for label, s, sec in (("none", base, 0.0), ("views", opt, seconds)):
             lines.append(f"| {name} ({view}) | {label} | {qa.fmt(s['added'])} | {qa.fmt(s['p95'], 1)} | "
-                         f"{qa.fmt(s['kept'])} | {qa.fmt(s['hue'], 1)} | {qa.fmt(s['cracks'])} | {qa.fmt(s['ghosts'])} | "
+                         f"{qa.fmt(s['kept'])} | {qa.fmt(s['hue'], 1)} | {qa.fmt(s['cracks'])} | "
+                         f"{qa.fmt(s['ghosts'])} | "
                          f"{s['salient_seams']} | {sec:.0f} |")
             qa.log(lines[-1])
         notes.append(f"- {name}: " + "; ".join(verdicts(base, opt, per_layer)) + ".")

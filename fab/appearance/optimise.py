@@ -45,7 +45,8 @@ from fab.appearance.refine import ViewTarget
 from fab.appearance.lit_adjoint import LitWithAdjoint
 from fab.evaluate import band_px, layer_offsets, overlap_slices, silhouette_bands
 
-__all__ = ["OptimiseOptions", "OptimisedStack", "optimisation_views", "judged_aims", "grey_gain_offset", "ViewAim", "StackObjective",
+__all__ = ["OptimiseOptions", "OptimisedStack", "optimisation_views", "judged_aims", "grey_gain_offset", "ViewAim",
+           "StackObjective",
            "optimise_over_views", "optimise_stack", "fill_unprinted", "salient_pixels",
            "OPTIMISE_MODES", "COVERAGES"]
 
@@ -520,7 +521,8 @@ def _judged_views(aims: list[ViewAim], meshes: list[ViewTarget], looks) -> list[
         mask = mesh.covered & (coverage >= 0.5)
         errors, _ = look_errors(look, mesh.albedo, mask, hue=False, raw=False)
         out.append({"theta_deg": round(aim.theta_deg, 2), "phi_deg": round(aim.phi_deg, 2),
-                    "adapted_error": round(errors.adapted_mean, 3),
+                    "adapted_error": (None if not np.isfinite(errors.adapted_mean)
+                                      else round(errors.adapted_mean, 3)),
                     "contrast_kept": None if not np.isfinite(errors.contrast_kept) else round(errors.contrast_kept, 3)})
     return out
 
