@@ -106,10 +106,12 @@ def main(argv=None) -> int:
     ap.add_argument("--meshes", nargs="*", default=["Spot", "Bob"])
     ap.add_argument("--iterations", type=int, default=OptimiseOptions().iterations)
     ap.add_argument("--coverage", choices=["binary", "continuous"], default="binary")
+    ap.add_argument("--straight-on-weight", type=float, default=OptimiseOptions().straight_on_weight)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--figure", type=Path, help="folder for Spot's 40 deg picture")
     args = ap.parse_args(argv)
-    options = OptimiseOptions(iterations=args.iterations, coverage=args.coverage)
+    options = OptimiseOptions(iterations=args.iterations, coverage=args.coverage,
+                              straight_on_weight=args.straight_on_weight)
     lines = [f"### Optimisation over views ({args.resolution} px, 9 layers, borosilicate-4in, "
              f"coverage {args.coverage}, {args.iterations} iterations)", "",
              "| mesh | stack | added 0 / 30 / 40 | p95 0 / 30 / 40 | contrast kept 0 / 30 / 40 | "
