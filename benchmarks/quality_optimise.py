@@ -128,7 +128,8 @@ def main(argv=None) -> int:
         t0 = time.perf_counter()
         alpha1, colour1, record = optimise_stack(case.alpha, colour0, case.placed.mesh, g.z_mm, g.pixel_pitch_mm,
                                                  case.model, case.cone_rad, INTER_REFLECTION_FILL,
-                                                 math.degrees(g.theta_max_rad), options, max_px=args.resolution)
+                                                 math.degrees(g.theta_max_rad), options, max_px=args.resolution,
+                                                 intended=case.albedo)
         seconds = time.perf_counter() - t0
         opt = judged(case, alpha1, colour1, base["seam_threshold"])
         per_layer = seconds / (alpha1.shape[0] * alpha1.shape[1] * alpha1.shape[2] / 1024 ** 2)

@@ -389,7 +389,8 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
         alpha, colour, record = optimise_stack(
             alpha, colour, mesh_in_stack, geometry.z_mm, geometry.pixel_pitch_mm,
             options.airlight if options.absorption else None, cone, INTER_REFLECTION_FILL,
-            math.degrees(geometry.theta_max_rad), options.optimisation, options.optimise_max_px, progress)
+            math.degrees(geometry.theta_max_rad), options.optimisation, options.optimise_max_px, progress,
+            intended=proj.albedo)
         notes["optimise"] = record
         seconds["optimisation over views"] = time.perf_counter() - t0
     t0 = time.perf_counter()

@@ -530,7 +530,8 @@ def _judged_views(aims: list[ViewAim], meshes: list[ViewTarget], looks) -> list[
 def optimise_stack(alpha: np.ndarray, colour: np.ndarray, mesh_in_stack, z_mm, pitch_mm: float,
                    model: AirlightModel | None, cone_rad: float, fill: float, theta_max_deg: float,
                    options: OptimiseOptions = OptimiseOptions(), max_px: int = 512,
-                   progress: Progress | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
+                   progress: Progress | None = None,
+                   intended: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, dict]:
     """The whole step on a stack: views, aims, the solve, and the result on the print grid.
 
     Stacks larger than ``max_px`` on their long side are optimised on an area-averaged grid of
@@ -557,6 +558,13 @@ def optimise_stack(alpha: np.ndarray, colour: np.ndarray, mesh_in_stack, z_mm, p
     options : OptimiseOptions
     max_px : int
         Longest side of the grid the solve runs on.
+    progress : callable(stage, done, total), optional
+    intended : (L, H, W, 3) float, optional
+        The colour each pixel was meant to show (the projection's albedo, linear RGB). Each view
+        is then aimed, where the stack covers the ray, at the stack's own intended look from
+        that view (these colours, fully lit, in clear air) rather than at the mesh: the
+        misregistration no colour can undo is not asked of the colour, so the views do not pull
+        a pixel's colour towards different parts of the mesh. Without it, at the mesh.
 
     Returns
     -------
@@ -589,12 +597,22 @@ def optimise_stack(alpha: np.ndarray, colour: np.ndarray, mesh_in_stack, z_mm, p
     lit0 = lit_of(a0).lit
     looks0 = [render_look(k0, a0, lit0, z, pitch, t, p, model) for t, p, _ in views]
     spacing_px = float(np.mean(np.diff(z))) / pitch if L > 1 else 0.0
-    aims = judged_aims(meshes, [wt for *_, wt in views], [lk for lk, _ in looks0], [c for _, c in looks0], spacing_px)
+    wanted = meshes
+    if intended is not None:
+        k_int = LookLayers(np.asarray(intended, np.float32), alpha, float(pitch_mm), 1.0).reduced(int(max_px)).colour
+        wanted = []
+        for (t, p, _), mesh, (_, cov) in zip(views, meshes, looks0):
+            own, _ = render_look(k_int, a0, np.ones_like(lit0), z, pitch, t, p, None)
+            albedo = np.where((cov >= 0.5)[..., None], own, mesh.albedo).astype(np.float32)
+            wanted.append(ViewTarget(mesh.theta_deg, mesh.phi_deg, albedo, mesh.covered))
+    aims = judged_aims(wanted, [wt for *_, wt in views], [lk for lk, _ in looks0], [c for _, c in looks0],
+                       spacing_px)
     frozen = salient_pixels(a0, meshes[0]) if options.keep_salient else None
     result = optimise_over_views(a0, k0, aims, z, pitch, model, lit_of, options, progress, frozen)
     looks1 = [render_look(result.colour, result.alpha, result.lit, z, pitch, t, p, model) for t, p, _ in views]
     record = dict(result.record)
     record["grid_px"] = [int(h), int(w)]
+    record["aims"] = "the stack's intended look" if intended is not None else "the mesh"
     record["salient_px_held"] = 0 if frozen is None else int(frozen.sum())
     record["before"] = _judged_views(aims, meshes, looks0)
     record["after"] = _judged_views(aims, meshes, looks1)

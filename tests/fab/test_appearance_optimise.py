@@ -117,7 +117,9 @@ def test_the_optimised_spot_looks_better_to_the_judge_from_views_it_was_not_solv
     colour = correct_layers(proj.alpha, proj.albedo, g, options)
     alpha1, colour1, record = optimise_stack(proj.alpha, colour, mesh, g.z_mm, g.pixel_pitch_mm, model, cone,
                                              INTER_REFLECTION_FILL, math.degrees(g.theta_max_rad),
-                                             OptimiseOptions(iterations=25, polish_iterations=10))
+                                             OptimiseOptions(iterations=25, polish_iterations=10),
+                                             intended=proj.albedo)
+    assert record["aims"] == "the stack's intended look"
     assert len(record["before"]) == len(record["after"]) == len(record["views"])
     judged = [(35.0, 22.5), (35.0, 112.5), (35.0, 202.5), (35.0, 292.5)]
     meshes = mesh_views(mesh, proj.alpha.shape[1:], g.pixel_pitch_mm, float(g.z_mm[0]), judged)
