@@ -16,8 +16,9 @@ a viewer walks around the stack, is
 
 with ``f(x) = (x + eps)^(1/3)`` per channel (a lightness-like scale, so that a dark slot weighs
 what the eye sees of it), ``acc = 1 - T_L`` the coverage met along the ray, and the target of a
-covered pixel the mesh's own colour there brought into the starting look's light level and
-contrast by a grey gain and offset (:func:`judged_aims`). The crack term keeps every ray that meets
+covered pixel what the ray should show (the stack's own intended look from that view, or the
+mesh's colour: :func:`optimise_stack`) brought into the starting look's light level and contrast
+by a grey gain and offset (:func:`judged_aims`). The crack term keeps every ray that meets
 the mesh on printed pixels; the ghost term keeps ink off rays that miss it.
 
 **Gradients** are analytic. Front to back gives ``T_k``; back to front the light seen behind
