@@ -24,7 +24,7 @@ from fab.area_resample import area_weights
 __all__ = ["LitWithAdjoint", "lit_with_adjoint"]
 
 
-def _window(shape: tuple[int, int], oy: float, ox: float, h: int, w: int) -> tuple[slice, slice]:
+def _window(oy: float, ox: float, h: int, w: int) -> tuple[slice, slice]:
     """The slices :func:`fab.appearance.lit._slice` reads."""
     iy, ix = int(math.floor(oy + 0.5)), int(math.floor(ox + 0.5))
     return slice(iy, iy + h), slice(ix, ix + w)
@@ -79,7 +79,7 @@ class LitWithAdjoint:
             for j in range(L - 2, first - 1, -1):
                 k = j + 1
                 Gk = np.zeros((SH, SW), np.float32)
-                rows, cols = _window((SH, SW), reach - shift[k, n, 1], reach - shift[k, n, 0], hh, ww)
+                rows, cols = _window(reach - shift[k, n, 1], reach - shift[k, n, 0], hh, ww)
                 Gk[rows, cols] = g_region[k]
                 if U is None:
                     U = Gk
@@ -90,7 +90,7 @@ class LitWithAdjoint:
                 if j in clear:
                     Cj = C[j] if C[j] is not None else None
                     contrib = U if Cj is None else U * Cj
-                    rows, cols = _window(clear[j].shape, pad + shift[j, n, 1], pad + shift[j, n, 0], SH, SW)
+                    rows, cols = _window(pad + shift[j, n, 1], pad + shift[j, n, 0], SH, SW)
                     g_clear[j][rows, cols] += contrib
         h, w = s["coarse_shape"]
         for j, gc in g_clear.items():

@@ -32,7 +32,6 @@ that thinning a front layer lights the ones behind. L-BFGS-B keeps every coverag
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Callable
@@ -44,7 +43,7 @@ from fab.absorption import AirlightModel
 from fab.appearance.look import back_depth_mm, medium_terms
 from fab.appearance.refine import ViewTarget
 from fab.appearance.lit_adjoint import LitWithAdjoint
-from fab.evaluate import band_px, layer_offsets, overlap_slices, silhouette_bands
+from fab.evaluate import band_px, layer_offsets, silhouette_bands
 
 __all__ = ["OptimiseOptions", "OptimisedStack", "optimisation_views", "judged_aims", "grey_gain_offset", "ViewAim",
            "StackObjective",
