@@ -924,7 +924,9 @@ def run_coated(args) -> int:
 def run_compare(args) -> int:
     """The nominal airlight of each assembly against the path-traced bare stacks."""
     from profiles import load_tile
-    from profiles.nominal_medium import Assembly, linear_terms
+    from fab.absorption import AirlightModel, ObliqueLaw
+    from fab.appearance.look import medium_terms
+    from profiles.nominal_medium import Assembly, linear_terms, oblique_law
 
     out = make_out(args.out, "pt_compare_")
     bare = json.loads(Path(args.bare).read_text())
@@ -941,6 +943,8 @@ def run_compare(args) -> int:
         profile = load_tile(tiles[name]).airlight if tiles[name] else None
         from profiles.nominal_medium import nominal_airlight
         fitted = nominal_airlight(asm)
+        profile_model = AirlightModel(np.full(3, fitted.A), np.full(3, fitted.sigma_per_mm),
+                                      np.full(3, fitted.beta_per_mm), ObliqueLaw.from_record(oblique_law(asm)))
         result["assemblies"][name] = {}
         for th, t in entry["theta"].items():
             for k, r in t["layers"].items():
@@ -955,9 +959,8 @@ def run_compare(args) -> int:
                 pos = colour > 0
                 slope = float(np.dot(colour[pos], values[pos] - veil) / np.dot(colour[pos], colour[pos]))
                 m_veil, m_slope = linear_terms(asm, int(k), float(th))
-                d = int(k) * base.layer_spacing_mm / math.cos(math.radians(float(th)))
-                p_veil = fitted.A * (1 - math.exp(-fitted.beta_per_mm * d))
-                p_t = math.exp(-fitted.sigma_per_mm * d)
+                terms = medium_terms(profile_model, int(k) * base.layer_spacing_mm, float(th))
+                p_t, p_veil = float(terms[0][0]), float(terms[1][0])
                 rec = {"path_traced": {"veil": veil, "transmittance": slope},
                        "layer_model": {"veil": m_veil, "transmittance": m_slope},
                        "profile_model": {"veil": p_veil, "transmittance": p_t}}
@@ -968,7 +971,7 @@ def run_compare(args) -> int:
              "Transmittance: the least-squares slope through the veil of the radiance against the ink's",
              "colour in air (the laminated block's inks have their own resin surface: `coated` mode).",
              "*Layer*: the nominal model of that layer before the profile's fit; *profile*: the tile",
-             "profile's fitted `A (1 - exp(-beta d))` and `exp(-sigma d)` along the slanted path (d / cos theta).", "",
+             "profile's fitted `A (1 - exp(-beta d))` and `exp(-sigma d)`, scaled at an angle by its oblique law (the faces' Fresnel at that angle).", "",
              "| assembly | theta | layer | veil PT | veil layer | veil profile | t PT | t layer | t profile | "
              "profile / PT: veil, t |",
              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
@@ -990,6 +993,8 @@ def run_judge(args) -> int:
     from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
     from fab.appearance.look import render_look
     from fab.appearance.stack_look import look_layers, tile_airlight
+    from fab.absorption import ObliqueLaw
+    from profiles.loader import oblique_law_of_record
     from fab.colour import srgb_to_linear
     from fab.exchange.mesh_files import load_mesh
     from fab.exchange.stack_folder import read_stack
@@ -1009,7 +1014,7 @@ def run_judge(args) -> int:
         model = tile_airlight(stack.tile)
         surround = (stack.steps or {}).get("surround", 1.0)
         if model is not None:
-            model = model.with_surround(surround)
+            model = model.with_surround(surround).with_oblique(ObliqueLaw.of(oblique_law_of_record(stack.tile)))
         cone = math.asin(1.0 / float(stack.tile["refractive_index"]))
         lit = lit_fraction(layers.alpha, z, layers.pitch_mm, cone).with_fill(INTER_REFLECTION_FILL).resampled()
         info = json.loads((Path(render_dir) / "stack_render.json").read_text())

@@ -65,3 +65,23 @@ def write_stack_folder(stack, out: str) -> int:
         print(f"multilayer compute: error: cannot write {out}: {exc}", file=sys.stderr)
         return 1
     return 0
+
+
+def stack_tile(stack, folder, given: str | None = None):
+    """The tile a stack prints on: ``given`` (``--tile``), else the one its ``stack.json`` names.
+
+    Raises
+    ------
+    profiles.ProfileError
+        When the tile cannot be loaded; for the stack's own tile, the message names its
+        ``stack.json``.
+    """
+    from profiles import ProfileError, load_tile
+
+    if given:
+        return load_tile(given)
+    tile_id = stack.tile.get("id", "") if isinstance(stack.tile, dict) else ""
+    try:
+        return load_tile(tile_id)
+    except ProfileError as exc:
+        raise ProfileError(f"{Path(folder) / 'stack.json'}: its tile {tile_id!r}: {exc}") from None

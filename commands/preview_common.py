@@ -113,7 +113,8 @@ def recorded_surround(stack) -> float | None:
 def stack_medium(stack, surround: float | None = None) -> Medium:
     """The medium of a surface stack's look: its tile record's airlight
     (:func:`fab.appearance.stack_look.tile_airlight`) in the surround given, else the one the
-    stack was computed for, else 1."""
+    stack was computed for, else 1; its oblique law from the record's assembly
+    (:func:`profiles.loader.oblique_law_of_record`)."""
     from fab.appearance.stack_look import tile_airlight
 
     if surround is not None:
@@ -122,9 +123,12 @@ def stack_medium(stack, surround: float | None = None) -> Medium:
         value, origin = recorded_surround(stack), "stack"
     else:
         value, origin = 1.0, "default"
+    from fab.absorption import ObliqueLaw
+    from profiles.loader import oblique_law_of_record
+
     model = tile_airlight(stack.tile)
     if model is not None:
-        model = model.with_surround(value)
+        model = model.with_surround(value).with_oblique(ObliqueLaw.of(oblique_law_of_record(stack.tile)))
     tile = stack.tile if isinstance(stack.tile, dict) else {}
     assembly = tile.get("assembly") if isinstance(tile.get("assembly"), str) else None
     film = tile.get("film_mounting") if isinstance(tile.get("film_mounting"), str) else None

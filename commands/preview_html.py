@@ -64,7 +64,8 @@ def page_stack(stack, room=None, max_px: int | None = None, lit=None, layers=Non
     model = medium.model
     airlight = None if model is None else {"A": np.asarray(model.A).tolist(),
                                            "sigma_per_mm": np.asarray(model.sigma_per_mm).tolist(),
-                                           "beta_per_mm": np.asarray(model.beta_per_mm).tolist()}
+                                           "beta_per_mm": np.asarray(model.beta_per_mm).tolist(),
+                                           "oblique": None if model.oblique is None else model.oblique.record()}
     z = np.asarray(stack.z_mm, np.float64)
     lit = None
     label = f"medium: {medium.label()}"

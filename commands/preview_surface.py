@@ -287,11 +287,11 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
             "preview_px": [h, w], "preview_pitch_mm": layers.pitch_mm,
             "look": {
                 "model": "DESIGN 4.8: lit fraction inside the critical cone from every front layer, "
-                         "plus the inter-reflection fill, airlight model along the slanted path, "
+                         "plus the inter-reflection fill, airlight model at the view's angle (the tile's oblique law), "
                          "background behind",
                 "inter_reflection_fill": INTER_REFLECTION_FILL,
                 "room_light": room.light.tolist(), "background_linear": room.background.tolist(),
-                "airlight": None if model is None else {k: np.asarray(v).tolist() for k, v in asdict(model).items()},
+                "airlight": None if model is None else model.record(),
                 "assembly": medium.assembly, "film_mounting": medium.film_mounting,
                 "surround": medium.surround, "surround_from": medium.surround_from,
                 "airlight_scaled_by_surround": model is not None,

@@ -52,6 +52,7 @@ def _load_layer(args, load_tile):
 
     from drivers.jobs.tile_driver import check_stack_fits_tile, printer_for_stack
     from fab.exchange.stack_folder import read_stack
+    from commands.common import stack_tile
     from profiles import load_printer
 
     source = Path(args.source)
@@ -62,7 +63,7 @@ def _load_layer(args, load_tile):
         printer_for_stack(load_printer(args.printer), stack)   # refuses volume stacks
         if not 0 <= args.layer < stack.n_layers:
             raise ValueError(f"{source}: --layer {args.layer} out of range (the stack has {stack.n_layers} layers)")
-        tile = load_tile(args.tile or stack.tile.get("id", ""))
+        tile = stack_tile(stack, source, args.tile)
         check_stack_fits_tile(stack, tile, str(source))
         return stack.images[args.layer], stack.pixel_pitch_mm, tile, f"{source} layer {args.layer}"
     if not args.tile:

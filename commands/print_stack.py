@@ -191,7 +191,8 @@ def _plan_text(driver, printer, tile, tiles: list[int], n: int, dry: bool) -> st
 def _load_new(args):
     from drivers.jobs.tile_driver import check_stack_fits_tile
     from fab.exchange.stack_folder import read_stack
-    from profiles import load_printer, load_tile
+    from commands.common import stack_tile
+    from profiles import load_printer
 
     if not args.stack:
         raise _Fail(2, "give a stack folder to print, or --resume JOB")
@@ -202,7 +203,7 @@ def _load_new(args):
                        "--device sim://... without --dry-run)")
     printer = load_printer(args.printer)
     stack = read_stack(args.stack)
-    tile = load_tile(args.tile or stack.tile.get("id", ""))
+    tile = stack_tile(stack, args.stack, args.tile)
     check_stack_fits_tile(stack, tile, str(args.stack))
     return printer, tile, stack
 

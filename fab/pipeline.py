@@ -193,7 +193,7 @@ class SurfaceOptions:
                 o["rings"] = [list(r) for r in self.optimisation.rings]
                 steps["optimise"].update(o, max_px=self.optimise_max_px, **(notes or {}).get("optimise", {}))
         if self.absorption and self.airlight is not None:
-            steps["absorption"].update({k: np.asarray(v).tolist() for k, v in asdict(self.airlight).items()})
+            steps["absorption"].update(self.airlight.record())
         return steps
 
 

@@ -20,7 +20,7 @@ import functools
 import math
 import os
 import re
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable
 
@@ -31,7 +31,7 @@ from .nominal_medium import ASSEMBLIES, FILM_MOUNTINGS
 
 __all__ = ["Airlight", "TileProfile", "ProfileError", "SCHEMA_VERSION", "load_tile",
            "list_tiles", "tile_search_path", "user_profile_dir", "ASSEMBLIES", "FILM_MOUNTINGS",
-           "DEFAULT_ASSEMBLY", "FILM_INDEX"]
+           "DEFAULT_ASSEMBLY", "FILM_INDEX", "oblique_law_of_record"]
 
 RGB = tuple[float, float, float]
 
@@ -54,6 +54,10 @@ class Airlight:
     beta_per_mm: RGB
     calibrated: bool
     source: str
+    #: How the terms change with the view angle: the record of a :class:`fab.absorption.ObliqueLaw`
+    #: (:func:`profiles.nominal_medium.oblique_law`, the Fresnel faces of the tile's assembly);
+    #: None: a scattering medium's ``d / cos(theta)``.
+    oblique: Any = field(default=None, compare=False, repr=False)
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,31 @@ def _nominal(assembly: str, n_tile: float, spacing_mm: float, film: str | None, 
     return nominal_airlight(Assembly(assembly, n_tile, spacing_mm, film, FILM_INDEX, half_width_mm))
 
 
+@functools.lru_cache(maxsize=32)
+def _oblique(assembly: str, n_tile: float, spacing_mm: float, film: str | None, half_width_mm: float):
+    from .nominal_medium import Assembly, oblique_law
+
+    return oblique_law(Assembly(assembly, n_tile, spacing_mm, film, FILM_INDEX, half_width_mm))
+
+
+def oblique_law_of_record(tile: Any):
+    """The oblique law (the record of a :class:`fab.absorption.ObliqueLaw`) of a stack's tile record
+    (:meth:`TileProfile.to_manifest`): from its assembly, film mounting, index, spacing and size.
+    None when the record does not say how its stack is assembled (stacks made before it did)."""
+    if not isinstance(tile, dict) or tile.get("assembly") not in ASSEMBLIES:
+        return None
+    film = tile.get("film_mounting")
+    numbers = [tile.get(k) for k in ("refractive_index", "layer_spacing_mm", "width_mm", "height_mm")]
+    if (film is not None and film not in FILM_MOUNTINGS) \
+            or not all(_is_num(v) and math.isfinite(v) and v > 0 for v in numbers):
+        return None
+    n, spacing, width, height = (float(v) for v in numbers)
+    try:
+        return _oblique(tile["assembly"], n, spacing, film, 0.5 * min(width, height))
+    except ValueError:
+        return None
+
+
 def _airlight(data: dict[str, Any], path: Path, assembly: str, film: str | None) -> "Airlight":
     """The airlight of a merged profile: as given, or derived for its assembly when an
     uncalibrated profile leaves the numbers out."""
@@ -216,17 +245,20 @@ def _airlight(data: dict[str, Any], path: Path, assembly: str, film: str | None)
         raise ProfileError(f"{path}: 'airlight.source' is given without A, sigma_per_mm and "
                            "beta_per_mm: derived numbers name their own source; leave it out or "
                            "give the numbers too")
-    if given or a["calibrated"]:
-        return Airlight(A=_rgb3(a["A"]), sigma_per_mm=_rgb3(a["sigma_per_mm"]),
-                        beta_per_mm=_rgb3(a["beta_per_mm"]), calibrated=a["calibrated"],
-                        source=a["source"])
     g = data["geometry"]
     spacing = float(g["thickness_mm"]) + float(data["film"]["thickness_mm"])
     half_width = 0.5 * min(float(g["width_mm"]), float(g["height_mm"]))
-    nominal = _nominal(assembly, float(data["optics"]["refractive_index"]), spacing, film, half_width)
+    n_tile = float(data["optics"]["refractive_index"])
+    oblique = _oblique(assembly, n_tile, spacing, film, half_width)
+    if given or a["calibrated"]:
+        return Airlight(A=_rgb3(a["A"]), sigma_per_mm=_rgb3(a["sigma_per_mm"]),
+                        beta_per_mm=_rgb3(a["beta_per_mm"]), calibrated=a["calibrated"],
+                        source=a["source"], oblique=oblique)
+    nominal = _nominal(assembly, n_tile, spacing, film, half_width)
     grey = lambda v: (float(v),) * 3  # noqa: E731
     return Airlight(A=grey(nominal.A), sigma_per_mm=grey(nominal.sigma_per_mm),
-                    beta_per_mm=grey(nominal.beta_per_mm), calibrated=False, source=nominal.source)
+                    beta_per_mm=grey(nominal.beta_per_mm), calibrated=False, source=nominal.source,
+                    oblique=oblique)
 
 
 def _rgb3(v: list[float]) -> RGB:

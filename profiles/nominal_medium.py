@@ -53,11 +53,20 @@ airlight ``a_k = R_v`` and transmittance ``t_k``. Over layers 1 to :data:`FIT_LA
 d_k)`` (least squares, in log for sigma), straight on. The model is grey: Fresnel hardly depends
 on wavelength in clear glass.
 
-Pure numpy; no I/O. :func:`nominal_airlight` is what the tile loader calls.
+**At an angle.** The airlight model is fitted straight on. Seen at theta inside the medium, the
+faces mirror and pass a different share (Fresnel at the angle in air, per polarisation): at 30
+deg inside glass less veil than straight on, towards the critical angle much more. A path
+length ``d / cos(theta)``, right for a scattering medium, gets this wrong both ways.
+:func:`oblique_law` tabulates ``linear_terms`` at each angle over its straight-on value, for
+every depth; the look model scales the fitted (or calibrated) terms by it.
+
+Pure numpy; no I/O. :func:`nominal_airlight` and :func:`oblique_law` are what the tile loader
+calls.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass
@@ -66,7 +75,7 @@ import numpy as np
 
 __all__ = ["ASSEMBLIES", "FILM_MOUNTINGS", "FIT_LAYERS", "Assembly", "fresnel_reflectance", "pile",
            "LayerOptics", "layer_optics", "layer_response", "linear_terms", "NominalAirlight",
-           "nominal_airlight"]
+           "nominal_airlight", "OBLIQUE_STEP_DEG", "OBLIQUE_LAYERS", "oblique_law"]
 
 #: How the tiles of a stack are put together.
 ASSEMBLIES = ("air-gap", "laminated")
@@ -76,6 +85,10 @@ FILM_MOUNTINGS = ("loose", "bonded")
 FIT_LAYERS = 12
 #: Directions of the hemisphere quadrature (Gauss-Legendre in cos theta).
 _QUADRATURE = 256
+#: Angle step of the oblique law's table, degrees inside the medium.
+OBLIQUE_STEP_DEG = 0.5
+#: Depths of the oblique law's table, in spacings (0..OBLIQUE_LAYERS); held beyond.
+OBLIQUE_LAYERS = 24
 
 
 @dataclass(frozen=True)
@@ -258,7 +271,10 @@ def layer_response(assembly: Assembly, k: int, K: np.ndarray, theta_deg: float =
                    surround: float = 1.0) -> np.ndarray:
     """What ink of reflectance K (any shape, linear, as it looks in air) on layer k looks like
     through the faces in front, relative to the room's light (the module docstring)."""
-    o = layer_optics(assembly, k, theta_deg)
+    return _response(assembly, layer_optics(assembly, k, theta_deg), K, surround)
+
+
+def _response(assembly: Assembly, o: LayerOptics, K: np.ndarray, surround: float = 1.0) -> np.ndarray:
     K = np.asarray(K, np.float64)
     if o.immersed:
         c0 = o.t_in * o.t_view / assembly.n_tile ** 2
@@ -270,9 +286,12 @@ def layer_response(assembly: Assembly, k: int, K: np.ndarray, theta_deg: float =
 def linear_terms(assembly: Assembly, k: int, theta_deg: float = 0.0) -> tuple[float, float]:
     """(airlight, transmittance) of layer k: the veil and the slope of the line through it that
     fits :func:`layer_response` best over K in [0, 1] (surround 1)."""
-    o = layer_optics(assembly, k, theta_deg)
+    return _line(assembly, layer_optics(assembly, k, theta_deg))
+
+
+def _line(assembly: Assembly, o: LayerOptics) -> tuple[float, float]:
     K = np.linspace(0.0, 1.0, 101)
-    rise = layer_response(assembly, k, K, theta_deg) - o.veil
+    rise = _response(assembly, o, K) - o.veil
     return o.veil, float(np.dot(K, rise) / np.dot(K, K))
 
 
@@ -344,3 +363,32 @@ def nominal_airlight(assembly: Assembly) -> NominalAirlight:
               "and out, a uniform room (surround 1), fitted over layers 1-"
               f"{FIT_LAYERS} (worst misfit {100 * worst:.0f}%); bulk absorption ignored")
     return NominalAirlight(float(A), sigma, float(beta), veil, t, worst, source)
+
+
+def oblique_law(assembly: Assembly) -> dict:
+    """The assembly's oblique law, as the record :class:`fab.absorption.ObliqueLaw` is made from:
+    ``theta_deg`` (T,), ``depth_mm`` (D,), ``veil_ratio`` and ``transmit_ratio`` (T, D): the veil
+    and transmittance of layer k at each view angle over their straight-on values, k =
+    0..:data:`OBLIQUE_LAYERS`, angles every :data:`OBLIQUE_STEP_DEG` from 0 to just inside the
+    critical angle (then held), and its ``source``."""
+    critical = math.degrees(math.asin(1.0 / assembly.n_tile))
+    thetas = np.arange(0.0, critical - 1e-6, OBLIQUE_STEP_DEG)
+    thetas = np.append(thetas, critical - 0.05) if critical - thetas[-1] > 0.1 else thetas
+    ks = np.arange(OBLIQUE_LAYERS + 1)
+    sin_air = assembly.n_tile * np.sin(np.radians(thetas))
+    cos_view = np.sqrt(np.clip(1.0 - sin_air ** 2, 0.0, 1.0))
+    veil = np.ones((thetas.size, ks.size))
+    transmit = np.ones((thetas.size, ks.size))
+    for j, k in enumerate(ks[1:], start=1):
+        straight = layer_optics(assembly, int(k))    # the light's way in does not change with the view
+        v0, t0 = _line(assembly, straight)
+        t_view = _pile_transmittance(assembly, int(k), cos_view)
+        for i in range(1, thetas.size):
+            v, t = _line(assembly, dataclasses.replace(straight, veil=1.0 - float(t_view[i]),
+                                                       t_view=float(t_view[i])))
+            veil[i, j] = v / v0 if v0 > 0 else 1.0
+            transmit[i, j] = t / t0
+    source = (f"Fresnel at each view angle for the assembly ({assembly.describe()}; n "
+              f"{assembly.n_tile:g}): the pile's veil and transmittance over their straight-on values")
+    return {"theta_deg": thetas, "depth_mm": ks * assembly.spacing_mm, "veil_ratio": veil,
+            "transmit_ratio": transmit, "source": source}

@@ -18,7 +18,8 @@ more contrast buys nothing), and so is a tenth of structural similarity of light
 lost local contrast and a lifted mean as well as structure that disagrees. Between scores within
 0.005 of the best, the one that keeps the most contrast wins. The levels are judged in increasing order until the
 score has fallen twice in a row below its best (or the reference look cannot keep the level), so
-a medium that allows more contrast is judged further. Every candidate's figures go to
+a medium that allows more contrast is judged further; the other gradings are then judged at the
+two best levels. Every candidate's figures go to
 ``stack.json``.
 
 **One target for every layer** (:func:`choose_compression`, what ``--shadow-level`` and
@@ -312,10 +313,13 @@ def choose_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction | Non
         worse = worse + 1 if tried[-1][0].score < max(c.score for c, _ in tried) else 0
         if worse == 2:
             break  # past the best score twice in a row
-    best = _best(tried)[0]
-    reference = next(r for k, r, _ in path if k == best.kappa)
-    for grading in gradings[1:]:  # then the other gradings at the best level
-        judge(best.kappa, reference, float(grading))
+    # then the other gradings at the two best levels: grading moves a level's score by more than
+    # the levels' scores differ, so the best level without it need not be the best with it
+    levels = sorted({c.kappa: c.score for c, _ in tried}.items(), key=lambda kv: -kv[1])[:2]
+    for kappa, _ in levels:
+        reference = next(r for k, r, _ in path if k == kappa)
+        for grading in gradings[1:]:
+            judge(kappa, reference, float(grading))
     best, targets = _best(tried)
     return targets, best, [c for c, _ in tried]
 

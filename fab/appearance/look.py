@@ -4,9 +4,12 @@ lit by the room light that gets past the layers in front (DESIGN 4.8, first orde
 Seen along a ray at angle theta inside the medium, the printed linear colour K of layer k, whose
 ink plane lies ``d_k = z_k - z_0`` behind the front face, looks like::
 
-    light * (K E_k exp(-sigma d_k / cos theta) + A (1 - exp(-beta d_k / cos theta)))
+    light * (K E_k exp(-sigma d_k) t(theta, d_k) + A (1 - exp(-beta d_k)) v(theta, d_k))
 
-with E_k the lit fraction (:mod:`fab.appearance.lit`), (A, sigma, beta) the tile's airlight model
+with t and v the medium's oblique law: how the faces of the stack in front of the layer pass and
+mirror more or less light at that angle than straight on (Fresnel; :class:`fab.absorption.ObliqueLaw`),
+or, for a medium without one, the scattering medium's longer path ``d_k / cos theta`` in both
+exponents. E_k the lit fraction (:mod:`fab.appearance.lit`), (A, sigma, beta) the tile's airlight model
 and ``light`` the room light relative to the light the colours were made for. Layers composite
 front to back by coverage; what the ray finds behind the last tile (``background``, lit by the
 same room) is seen through the whole stack. Rays are those of :func:`fab.evaluate.composite_stack`:
@@ -61,12 +64,22 @@ def medium_terms(model: AirlightModel | None, depth_mm: float,
                  theta_deg: float) -> tuple[np.ndarray, np.ndarray]:
     """(transmittance, airlight), each (3,): a colour K at ``depth_mm`` behind the front face,
     seen at ``theta_deg`` inside the medium, looks like ``K * transmittance + airlight``
-    (clear air, ``(1, 0)``, when ``model`` is None)."""
+    (clear air, ``(1, 0)``, when ``model`` is None).
+
+    Straight on these are the model's ``exp(-sigma d)`` and ``A (1 - exp(-beta d))``. At an
+    angle, the model's oblique law (the faces of its assembly, :class:`fab.absorption.ObliqueLaw`)
+    scales them; a model without one lengthens the path to ``d / cos(theta)``."""
     if model is None:
         return np.ones(3), np.zeros(3)
-    path = float(depth_mm) / math.cos(math.radians(theta_deg))
-    transmit = np.exp(-np.asarray(model.sigma_per_mm, np.float64) * path)
-    air = np.asarray(model.A, np.float64) * (1.0 - np.exp(-np.asarray(model.beta_per_mm, np.float64) * path))
+    sigma = np.asarray(model.sigma_per_mm, np.float64)
+    beta = np.asarray(model.beta_per_mm, np.float64)
+    if model.oblique is None:
+        path = float(depth_mm) / math.cos(math.radians(theta_deg))
+        return np.exp(-sigma * path), np.asarray(model.A, np.float64) * (1.0 - np.exp(-beta * path))
+    d = float(depth_mm)
+    t_factor, v_factor = model.oblique.ratios(d, theta_deg)
+    transmit = np.exp(-sigma * d) * t_factor
+    air = np.asarray(model.A, np.float64) * (1.0 - np.exp(-beta * d)) * v_factor
     return transmit, air
 
 

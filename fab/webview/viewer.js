@@ -115,7 +115,8 @@
     uniform float zmm[64]; uniform int count; uniform int solo;
     uniform vec2 gridPx; uniform float pitch; uniform vec2 tile; uniform float depth;
     uniform int mode;                  // 0 look, 1 printed, 2 backlit (volumes), 3 coverage
-    uniform vec3 airA, airSigma, airBeta, light, background; uniform int medium;
+    uniform vec3 medT[65], medA[65];   // per layer (64: behind the stack): K -> K medT + medA
+    uniform vec3 light, background;
     uniform float checker;
     ${SRGB}
     vec3 room(vec2 frag) {             // what is around the block: a neutral grey
@@ -158,10 +159,7 @@
         vec3 seen = t.rgb;
         if (mode == 0) {
           float e = texture(lit, vec3((vec2(px) + 0.5) / gridPx, float(k))).r;
-          float path = (zmm[k] - zmm[0]) * invCos;
-          vec3 air = medium == 1 ? airA * (1.0 - exp(-airBeta * path)) : vec3(0.0);
-          vec3 tr = medium == 1 ? exp(-airSigma * path) : vec3(1.0);
-          seen = light * (toLinear(t.rgb) * e * tr + air);
+          seen = light * (toLinear(t.rgb) * e * medT[k] + medA[k]);
         }
         acc += a * seen; cover += a;
         if (cover > 0.9995) break;
@@ -169,10 +167,7 @@
       if (mode == 3) { outColour = vec4(vec3(cover), 1.0); return; }
       if (mode == 2) { outColour = vec4(toSrgb(trans), 1.0); return; }
       if (mode == 0) {
-        float path = depth * invCos;
-        vec3 air = medium == 1 ? airA * (1.0 - exp(-airBeta * path)) : vec3(0.0);
-        vec3 tr = medium == 1 ? exp(-airSigma * path) : vec3(1.0);
-        acc += (1.0 - cover) * light * (background * tr + air);
+        acc += (1.0 - cover) * light * (background * medT[64] + medA[64]);
         outColour = vec4(toSrgb(acc), 1.0);
         return;
       }
@@ -363,6 +358,31 @@
     return [A / det, D / det, G / det, B / det, E / det, H / det, C / det, F / det, I / det];
   }
 
+  // ---- the medium: fab.appearance.look.medium_terms ------------------------------------------
+  // A colour K at depth d behind the front ink plane, seen at theta inside the medium, looks like
+  // K tr + air: straight on exp(-sigma d) and A (1 - exp(-beta d)), scaled at an angle by the
+  // tile's oblique law (its faces' Fresnel, bilinear in its table and held at its ends), or
+  // without one along the longer path d / cos(theta).
+  function lawFactors(law, d, theta) {
+    function locate(grid, x) {
+      x = Math.min(Math.max(x, grid[0]), grid[grid.length - 1]);
+      let i = 0;
+      while (i < grid.length - 2 && grid[i + 1] <= x) i++;
+      return [i, (x - grid[i]) / (grid[i + 1] - grid[i])];
+    }
+    const [i, u] = locate(law.theta_deg, Math.abs(theta)), [j, v] = locate(law.depth_mm, d);
+    const lerp = (t) => (1 - u) * ((1 - v) * t[i][j] + v * t[i][j + 1]) + u * ((1 - v) * t[i + 1][j] + v * t[i + 1][j + 1]);
+    return [lerp(law.transmit_ratio), lerp(law.veil_ratio)];
+  }
+  function mediumTerms(air, d, theta) {
+    if (!air) return [[1, 1, 1], [0, 0, 0]];
+    let path = d, tf = 1, vf = 1;
+    if (air.oblique) [tf, vf] = lawFactors(air.oblique, d, theta);
+    else path = d / Math.cos(theta * deg);
+    return [[0, 1, 2].map((c) => Math.exp(-air.sigma_per_mm[c] * path) * tf),
+            [0, 1, 2].map((c) => air.A[c] * (1 - Math.exp(-air.beta_per_mm[c] * path)) * vf)];
+  }
+
   // ---- drawing -------------------------------------------------------------------------------
   const modes = { look: 0, printed: 1, backlit: 2, coverage: 3 };
   function drawStack(dir, m, w, h, coverage) {
@@ -385,11 +405,16 @@
     let mode = modes[view.mode] !== undefined ? modes[view.mode] : 0;
     if (data.kind === "volume" && mode !== 3) mode = 2;
     gl.uniform1i(s.u.mode, coverage ? 3 : mode);
-    const air = data.airlight;
-    gl.uniform1i(s.u.medium, air ? 1 : 0);
-    gl.uniform3fv(s.u.airA, air ? air.A : [0, 0, 0]);
-    gl.uniform3fv(s.u.airSigma, air ? air.sigma_per_mm : [0, 0, 0]);
-    gl.uniform3fv(s.u.airBeta, air ? air.beta_per_mm : [0, 0, 0]);
+    const medT = new Float32Array(65 * 3).fill(1), medA = new Float32Array(65 * 3).fill(0);
+    const spacing = L > 1 ? (data.z_mm[L - 1] - data.z_mm[0]) / (L - 1) : 0;
+    for (let k = 0; k <= 64; k++) {
+      if (k >= L && k < 64) continue;
+      const d = k === 64 ? data.z_mm[L - 1] - data.z_mm[0] + spacing : data.z_mm[k] - data.z_mm[0];
+      const [tr, air] = mediumTerms(data.airlight, d, view.thetaIn);
+      medT.set(tr, 3 * k); medA.set(air, 3 * k);
+    }
+    gl.uniform3fv(s.u.medT, medT);
+    gl.uniform3fv(s.u.medA, medA);
     gl.uniform3fv(s.u.light, data.light);
     gl.uniform3fv(s.u.background, data.background);
     gl.uniform1f(s.u.checker, 8);

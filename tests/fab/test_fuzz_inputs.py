@@ -447,3 +447,21 @@ def test_the_reviews_damaged_stacks_are_refused_by_every_command(case, stacks, t
         code, out, err = run_command(argv, capfd, monkeypatch)
         check_outcome(f"{case}: {argv[0]}", code, out, err, folder, allowed=(2,))
     assert not jobs.exists() and not (folder / "preview").exists()
+
+
+def test_a_stack_whose_tile_is_unknown_here_is_refused_naming_its_manifest(stacks, tmp_path, capfd,
+                                                                         monkeypatch):
+    """A stack made with a tile this machine does not have: print and print-layer refuse it in one
+    line that names the stack's stack.json (not only the id), and write nothing."""
+    folder = tmp_path / "case"
+    shutil.copytree(stacks["surface"], folder)
+    manifest = json.loads((folder / "stack.json").read_text())
+    manifest["tile"]["id"] = "tile-from-another-machine"
+    (folder / "stack.json").write_text(json.dumps(manifest))
+    jobs = tmp_path / "jobs"
+    for argv in (["print", str(folder), "--printer", "alps-md5500", "--dry-run", "--yes", "--jobs-dir", str(jobs)],
+                 ["print-layer", str(folder), "--layer", "1", "--device", "sim://alps-md5500"]):
+        code, out, err = run_command(argv, capfd, monkeypatch)
+        check_outcome(f"unknown tile: {argv[0]}", code, out, err, folder, allowed=(2,))
+        assert str(folder / "stack.json") in err and "tile-from-another-machine" in err
+    assert not jobs.exists()

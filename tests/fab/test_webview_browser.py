@@ -129,7 +129,11 @@ def test_page_draws_the_stack_as_the_python_renderers_do(spot_page, theta, phi):
     lit = LitFraction(lit8.astype(np.float32), (h, w), 0).resampled()
     colour = _srgb_linear(rgba[..., :3])
     alpha = rgba[..., 3] / 255.0
-    model = AirlightModel(*(np.asarray(ps.airlight[k]) for k in ("A", "sigma_per_mm", "beta_per_mm")))
+    from fab.absorption import ObliqueLaw
+
+    assert ps.airlight["oblique"] is not None   # the tile's faces, carried to the page
+    model = AirlightModel(*(np.asarray(ps.airlight[k]) for k in ("A", "sigma_per_mm", "beta_per_mm")),
+                          ObliqueLaw.from_record(ps.airlight["oblique"]))
     look_ref, coverage = render_look(colour, alpha, lit, ps.z_mm, ps.pitch_mm, theta, phi, model)
     look = screenshot(tmp, page, base + "&mode=look", (w, h))
     assert _mean_de(look, linear_to_srgb(look_ref), cover & (coverage >= 0.999)) < 2.0

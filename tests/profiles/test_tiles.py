@@ -586,3 +586,66 @@ def test_the_table_of_derived_numbers_in_the_docs_is_what_the_loader_derives():
         assert float(cells[4]) == pytest.approx(a.beta_per_mm[0], abs=6e-5), tile_id
         assert float(cells[5].split()[0]) == pytest.approx(veil, abs=6e-4), tile_id
         assert float(cells[6].split()[0]) == pytest.approx(t, abs=6e-4), tile_id
+
+
+# --- at an angle: the faces, not a longer path ---------------------------------------------------
+
+def _oblique_pile(tile, layer: int, theta_deg: float, rng=None) -> float:
+    """Unpolarised transmittance of the faces in front of ``layer`` of a loose-film air-gap tile,
+    seen at ``theta_deg`` inside the glass: each polarisation bounced through the 4 k faces
+    interleaved as built (a random walk when ``rng`` is given, else the adding method), then the
+    mean."""
+    n = tile.refractive_index
+    sin_air = n * math.sin(math.radians(theta_deg))
+    ci = math.sqrt(1 - sin_air ** 2)
+    out = 0.0
+    for pol in (0, 1):
+        def r(n_face):
+            ct = math.sqrt(1 - (sin_air / n_face) ** 2)
+            return ((ci - n_face * ct) / (ci + n_face * ct)) ** 2 if pol == 0 else \
+                ((ct - n_face * ci) / (ct + n_face * ci)) ** 2
+        order = [r(1.48), r(1.48), r(n), r(n)] * layer
+        out += 0.5 * (_walk_pile(order, 100_000, rng)[1] if rng is not None else _adding(order))
+    return out
+
+
+@pytest.mark.parametrize("theta", [20.0, 30.0, 37.5, 40.0])
+def test_the_look_models_oblique_veil_is_the_faces_at_that_angle(theta):
+    """Seen at an angle, the look model's veil and transmittance of layer 8 change as the 32 faces
+    in front do at that angle (each polarisation through them, independently), not as a path
+    ``d / cos(theta)`` would: at 30 deg inside glass less veil than straight on, at 40 deg more.
+    The model's straight-on fit carries its own misfit (a few %), so the test compares each
+    term's change with the angle."""
+    from fab.absorption import AirlightModel
+    from fab.appearance.look import medium_terms
+
+    tile = load_tile("borosilicate-4in")
+    model = AirlightModel.from_profile(tile.airlight)
+    assert model.oblique is not None
+    d = 8 * tile.layer_spacing_mm
+    t0, v0 = (float(x[0]) for x in medium_terms(model, d, 0.0))
+    t, v = (float(x[0]) for x in medium_terms(model, d, theta))
+    T0, T = _oblique_pile(tile, 8, 0.0), _oblique_pile(tile, 8, theta)
+    assert t / t0 == pytest.approx(T / T0, rel=0.005)
+    assert v / v0 == pytest.approx((1 - T) / (1 - T0), rel=0.005)
+    if theta == 30.0:   # the walk of photons agrees; the old path law was 14% off the other way
+        walked = _oblique_pile(tile, 8, theta, np.random.default_rng(30))
+        assert T == pytest.approx(walked, abs=0.005)
+        assert v < v0 < float(medium_terms(model.with_oblique(None), d, theta)[1][0])
+
+
+def test_a_stack_read_back_gets_the_oblique_law_of_its_tile_record():
+    """A stack's tile record says how it is assembled: the law read back from it is the tile's,
+    and a record that does not say (older stacks) leaves the path law."""
+    from profiles.loader import oblique_law_of_record
+
+    tile = load_tile("borosilicate-4in")
+    law = oblique_law_of_record(tile.to_manifest())
+    assert law is not None
+    np.testing.assert_allclose(law["veil_ratio"], tile.airlight.oblique["veil_ratio"])
+    record = tile.to_manifest()
+    del record["assembly"]
+    assert oblique_law_of_record(record) is None
+    assert oblique_law_of_record({**tile.to_manifest(), "refractive_index": "glass"}) is None
+    lam = load_tile("borosilicate-4in-laminated")
+    assert oblique_law_of_record(lam.to_manifest())["source"] != law["source"]
