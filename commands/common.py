@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import shutil
 import sys
 import time
 from pathlib import Path
@@ -85,3 +86,40 @@ def stack_tile(stack, folder, given: str | None = None):
         return load_tile(tile_id)
     except ProfileError as exc:
         raise ProfileError(f"{Path(folder) / 'stack.json'}: its tile {tile_id!r}: {exc}") from None
+
+
+#: Bytes a stack folder may take per layer pixel: an RGBA PNG that does not compress (4 bytes),
+#: with a little room for its chunks and the manifest.
+STACK_BYTES_PER_PIXEL = 4.05
+
+
+def _size(n: float) -> str:
+    for unit, scale in (("GB", 1e9), ("MB", 1e6), ("kB", 1e3)):
+        if n >= scale:
+            return f"{n / scale:.1f} {unit}"
+    return f"{n:.0f} B"
+
+
+def check_disk_space(out, n_layers: int, height_px: int, width_px: int) -> None:
+    """Refuse a stack its output disk cannot hold, before any work is done.
+
+    The stack folder is written beside ``out`` and renamed into place, so it needs its whole
+    size free on that disk: at most :data:`STACK_BYTES_PER_PIXEL` per pixel of every layer (PNG
+    compresses most layers far below that; a layer of noise does not).
+
+    Raises
+    ------
+    ValueError
+        ``OUT: the stack needs up to N of disk (L layers of W x H px) but only M is free there``.
+    """
+    need = STACK_BYTES_PER_PIXEL * float(n_layers) * float(height_px) * float(width_px) + 64e3
+    where = Path(out).resolve()
+    while not where.exists() and where != where.parent:
+        where = where.parent
+    try:
+        free = shutil.disk_usage(where).free
+    except OSError:
+        return  # the write will say what is wrong with the place
+    if free < need:
+        raise ValueError(f"{out}: the stack needs up to {_size(need)} of disk ({n_layers} layers of "
+                         f"{width_px} x {height_px} px) but only {_size(free)} is free there")

@@ -162,7 +162,7 @@ def _run_surface(args: argparse.Namespace) -> int:
 
     from commands.compute_volume import volume_options_given
 
-    from commands.common import Progress, file_sha256, write_stack_folder
+    from commands.common import Progress, check_disk_space, file_sha256, write_stack_folder
 
     progress = Progress(args.quiet)
     started = time.perf_counter()
@@ -199,6 +199,11 @@ def _run_surface(args: argparse.Namespace) -> int:
         progress.say(f"baked ambient occlusion in {time.perf_counter() - t0:.1f} s")
     placed = place_surface(mesh, rotation, tile, args.layers, args.resolution, args.dpi, theta)
     placement, geometry = placed.placement, placed.geometry
+    try:
+        check_disk_space(args.out, args.layers, placement.height_px, placement.width_px)
+    except ValueError as exc:
+        print(f"multilayer compute: error: {exc}", file=sys.stderr)
+        return 2
     absorption = not args.no_absorption
     surround = 1.0 if args.surround is None else float(args.surround)
     if absorption and not tile.airlight.calibrated:

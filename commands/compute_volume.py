@@ -151,7 +151,7 @@ def _stack_for(volume, prepared, layers, options, args, theta: float, tile):
 
 def run(args: argparse.Namespace) -> int:
     """Run ``multilayer compute`` on a volume; returns the exit code."""
-    from commands.common import Progress, write_stack_folder
+    from commands.common import Progress, check_disk_space, write_stack_folder
     from fab.exchange.volumes import VolumeLoadError, load_volume
     from fab.placement import ViewSpecError, parse_view
     from fab.volume.pipeline import VolumeOptions, compute_volume_layers, prepare_volume
@@ -192,6 +192,8 @@ def run(args: argparse.Namespace) -> int:
                                       tile, options)
         except ValueError as exc:               # TransferError too: say which volume
             raise ValueError(f"{args.mesh}: {exc}") from None
+        check_disk_space(args.out, options.layers, prepared.placement.height_px,
+                         prepared.placement.width_px)
     except (ProfileError, ViewSpecError, VolumeLoadError, TransferError, ValueError) as exc:
         print(f"multilayer compute: error: {exc}", file=sys.stderr)
         return 2

@@ -6,6 +6,7 @@ import json
 import os
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -278,3 +279,43 @@ def test_the_optimisation_over_views_is_recorded_per_view(tmp_path, spot_path):
     assert main(["compute", str(spot_path), "--out", str(plain), "--layers", "4", "--resolution", "48",
                  "--quiet"]) == 0
     assert json.loads((plain / "stack.json").read_text())["steps"]["optimise"] == {"mode": "none"}
+
+
+@pytest.mark.parametrize("kind", ["mesh", "volume"])
+def test_a_stack_too_big_for_its_disk_is_refused_before_any_work(tmp_path, spot_path, capsys, monkeypatch, kind):
+    """With 1 MB free, a 9-layer stack at 600 dpi is refused at once in one line that names the
+    output and how much it needs (4 bytes per pixel of every layer), and nothing is written; with
+    room, the same command runs."""
+    import shutil
+    from collections import namedtuple
+
+    from fab.pipeline import place_surface
+
+    usage = namedtuple("usage", "total used free")
+    calls = []
+    real = shutil.disk_usage
+
+    def tight(path):
+        calls.append(path)
+        return usage(10 ** 9, 10 ** 9 - 10 ** 6, 10 ** 6)
+
+    monkeypatch.setattr(shutil, "disk_usage", tight)
+    out = tmp_path / "deep" / "stack"
+    source = str(spot_path) if kind == "mesh" else str(Path(__file__).resolve().parents[2] / "examples" / "emri" / "emri_small.dcm")
+    monkeypatch.setattr("fab.pipeline.compute_surface_layers", lambda *a, **k: pytest.fail("work started"))
+    assert main(["compute", source, "--out", str(out), "--layers", "9", "--dpi", "300", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and str(out) in err and "needs up to" in err and "1.0 MB is free" in err
+    assert not out.exists() and not out.parent.exists() and calls
+    if kind == "mesh":   # the figure is the layers' pixels at 4 bytes each
+        from fab.exchange.mesh_files import load_mesh
+        from fab.placement import parse_view
+        from profiles import load_tile
+
+        tile = load_tile("borosilicate-4in")
+        placed = place_surface(load_mesh(spot_path), parse_view("+z"), tile, 9, None, 300, tile.critical_angle_deg)
+        h, w = placed.placement.height_px, placed.placement.width_px
+        assert f"9 layers of {w} x {h} px" in err
+        said = float(err.split("needs up to ")[1].split(" MB")[0])
+        assert said == pytest.approx(4 * 9 * h * w / 1e6, rel=0.02)
+    monkeypatch.setattr(shutil, "disk_usage", real)
