@@ -19,10 +19,10 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.exchange.atomic import atomic_write_text
 from fab.exchange.mesh_files import load_mesh
-from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+from fab.surface.pipeline import SurfaceOptions, compute_surface_layers, place_surface
 from fab.placement import parse_view
-from fab.projection import PROJECTIONS, ProjectionOptions
-from fab.surface import mean_view_direction
+from fab.surface.projection import PROJECTIONS, ProjectionOptions
+from fab.surface.mean_view import mean_view_direction
 from profiles import load_tile
 
 ROOT = Path(__file__).resolve().parents[1]

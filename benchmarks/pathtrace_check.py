@@ -173,7 +173,7 @@ def make_stack(mesh_path: Path, view: str, resolution: int, layers: int, tile_na
     from fab.colour import srgb_to_linear
     from fab.evaluate import render_mesh
     from fab.exchange.mesh_files import load_mesh
-    from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+    from fab.surface.pipeline import SurfaceOptions, compute_surface_layers, place_surface
     from fab.placement import parse_view
     from profiles import load_tile
 

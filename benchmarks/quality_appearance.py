@@ -39,9 +39,9 @@ from fab.appearance.refine import ViewTarget
 from fab.appearance.score import ViewLook, mesh_views, score_looks
 from fab.colour import from_uint8, linear_to_srgb, srgb_to_linear, to_uint8
 from fab.exchange.mesh_files import load_mesh
-from fab.pipeline import SurfaceOptions, correct_layers, place_surface
+from fab.surface.pipeline import SurfaceOptions, correct_layers, place_surface
 from fab.placement import parse_view
-from fab.projection import project
+from fab.surface.projection import project
 from profiles import load_tile
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -114,7 +114,7 @@ def prepare(name: str, path: Path, view: str, resolution: int, layers: int = 9,
 
 def refined(case: Case, options: SurfaceOptions, refine: RefineOptions = RefineOptions()) -> tuple[np.ndarray, float]:
     """Printed colours refined over the views of ``refine`` (as ``compute --refine``), and seconds."""
-    from fab.raycast import SurfaceCaster
+    from fab.surface.raycast import SurfaceCaster
 
     t0 = time.perf_counter()
     colour = correct_layers(case.alpha, case.albedo, case.geometry, replace(options, refine=refine),

@@ -34,7 +34,7 @@ from fab.appearance.optimise import OptimiseOptions, optimise_stack  # noqa: E40
 from fab.appearance.score import score_looks  # noqa: E402
 from fab.colour import linear_to_srgb, to_uint8  # noqa: E402
 from fab.evaluate import score_view  # noqa: E402
-from fab.seams import salient_seams  # noqa: E402
+from fab.surface.seams import salient_seams  # noqa: E402
 
 
 def judged(case: qa.Case, alpha: np.ndarray, colour: np.ndarray, seam_threshold: float | None) -> dict:

@@ -19,10 +19,10 @@ import numpy as np
 from bench_surface import BOB, BOB_VIEW, SPOT, machine, write_atomic
 from fab.evaluate import render_mesh, score_view
 from fab.exchange.mesh_files import load_mesh
-from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+from fab.surface.pipeline import SurfaceOptions, compute_surface_layers, place_surface
 from fab.placement import parse_view
-from fab.projection import PROJECTIONS, ProjectionOptions
-from fab.seams import salient_seams
+from fab.surface.projection import PROJECTIONS, ProjectionOptions
+from fab.surface.seams import salient_seams
 from profiles import load_tile
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -238,7 +238,7 @@ def main(argv=None) -> int:
              "- **ghost**: the stack covers the pixel outside the silhouette dilated by the same band; ghost % is "
              "relative to object px.",
              "- **dE00**: CIEDE2000 between composite and mesh colour where both cover (sRGB, D65).",
-             "- **salient seams** (`fab.seams.salient_seams`): straight on, a seam pixel is a covered pixel whose "
+             "- **salient seams** (`fab.surface.seams.salient_seams`): straight on, a seam pixel is a covered pixel whose "
              "4-neighbour shows another layer; salient where the DoG saliency (sigmas 5, 1 px) of the straight-on "
              "mesh render is in the object's top 10%.", ""]
     ratios, straight, per_view, tables, seams = {}, {}, {}, [], []

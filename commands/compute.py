@@ -21,7 +21,7 @@ __all__ = ["add_parser", "run"]
 def add_parser(subparsers) -> argparse.ArgumentParser:
     from fab.appearance.correct import LookCorrection
     from commands.arguments import SURROUND_HELP, colour_arg, surround_arg
-    from fab.projection import PROJECTIONS, ProjectionOptions
+    from fab.surface.projection import PROJECTIONS, ProjectionOptions
 
     defaults = ProjectionOptions()
     p = subparsers.add_parser(
@@ -154,9 +154,9 @@ def _run_surface(args: argparse.Namespace) -> int:
     from fab.absorption import AirlightModel
     from fab.appearance.refine import RefineOptions
     from fab.exchange.mesh_files import MeshLoadError, load_mesh
-    from fab.pipeline import SurfaceOptions, compute_surface_layers, place_surface
+    from fab.surface.pipeline import SurfaceOptions, compute_surface_layers, place_surface
     from fab.placement import ViewSpecError, parse_view
-    from fab.projection import ProjectionOptions
+    from fab.surface.projection import ProjectionOptions
     from fab.stack import Stack
     from profiles import ProfileError, load_tile
 
@@ -192,7 +192,7 @@ def _run_surface(args: argparse.Namespace) -> int:
     for warning in mesh.warnings:
         progress.warn(f"{args.mesh}: {warning}")
     if args.bake == "ambient":
-        from fab.bake import bake_ambient_occlusion
+        from fab.surface.bake import bake_ambient_occlusion
 
         t0 = time.perf_counter()
         mesh = bake_ambient_occlusion(mesh)

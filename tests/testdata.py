@@ -23,7 +23,7 @@ def shared(*parts: str) -> Path:
 def placed(mesh_path: Path, view: str, resolution: int, layers: int = 9, tile: str = "borosilicate-4in"):
     """(mesh in stack mm, Geometry, Placement) for a mesh file on a tile profile."""
     from fab.exchange.mesh_files import load_mesh
-    from fab.pipeline import place_surface
+    from fab.surface.pipeline import place_surface
     from fab.placement import parse_view
     from profiles import load_tile
 

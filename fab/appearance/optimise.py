@@ -486,12 +486,12 @@ def _solve(objective: StackObjective, lit_of: LitFunction, a: np.ndarray, K: np.
 
 def salient_pixels(alpha: np.ndarray, straight_on: ViewTarget, quantile: float = 0.9) -> np.ndarray:
     """(H, W) bool: the pixels whose coverage the optimisation holds, so that no layer boundary
-    moves onto a salient feature. Salient as :func:`fab.seams.salient_seams` counts it (the top
+    moves onto a salient feature. Salient as :func:`fab.surface.seams.salient_seams` counts it (the top
     ``1 - quantile`` of the straight-on image's saliency over the covered pixels), grown by one
     pixel: a seam pixel is one whose neighbour shows another layer."""
     from fab.colour import linear_to_srgb
-    from fab.graphcut import saliency
-    from fab.seams import front_layer_index
+    from fab.surface.graphcut import saliency
+    from fab.surface.seams import front_layer_index
 
     covered = front_layer_index(alpha) >= 0
     if not covered.any():

@@ -97,7 +97,7 @@ def view_targets(caster, shape: tuple[int, int], pitch_mm: float, z0_mm: float,
 
     Parameters
     ----------
-    caster : fab.raycast.SurfaceCaster
+    caster : fab.surface.raycast.SurfaceCaster
         The placed mesh (stack millimetres).
     shape : (H, W)
     pitch_mm, z0_mm : float

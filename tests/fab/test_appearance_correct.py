@@ -124,7 +124,7 @@ def judged(request, spot_path):
     """(uncorrected, corrected) per-view looks of a real mesh at 256 px, judged on the model."""
     from fab.appearance.score import mesh_views, score_looks
     from fab.colour import from_uint8, srgb_to_linear
-    from fab.pipeline import SurfaceOptions, compute_surface_layers
+    from fab.surface.pipeline import SurfaceOptions, compute_surface_layers
     from profiles import load_tile
     from testdata import placed
 
@@ -170,10 +170,10 @@ def test_corrections_do_not_spoil_the_oblique_views(judged):
 
 
 def test_refinement_targets_are_what_the_judge_sees(spot_path):
-    """The pipeline's own ray casting of the views (Embree scene of fab.raycast) against the
+    """The pipeline's own ray casting of the views (Embree scene of fab.surface.raycast) against the
     judge's (trimesh's intersector in fab.evaluate): same silhouettes, same colours."""
     from fab.evaluate import render_mesh
-    from fab.raycast import SurfaceCaster
+    from fab.surface.raycast import SurfaceCaster
     from fab.appearance.refine import view_targets
     from fab.colour import srgb_to_linear
     from testdata import placed

@@ -92,7 +92,7 @@ def test_shadows_fall_away_from_the_light_side():
 
 
 def _stack_alpha(mesh_path, view, res):
-    from fab.pipeline import SurfaceOptions, compute_surface_layers
+    from fab.surface.pipeline import SurfaceOptions, compute_surface_layers
     from testdata import placed
 
     mesh, geometry, _ = placed(mesh_path, view, res)

@@ -104,8 +104,8 @@ def test_the_optimised_spot_looks_better_to_the_judge_from_views_it_was_not_solv
     from fab.appearance.score import mesh_views, score_looks
     from fab.evaluate import score_view
     from fab.colour import linear_to_srgb
-    from fab.pipeline import SurfaceOptions, correct_layers
-    from fab.projection import project
+    from fab.surface.pipeline import SurfaceOptions, correct_layers
+    from fab.surface.projection import project
     from profiles import load_tile
 
     mesh, g, _ = placed(EXAMPLE_SPOT, "+x", 96)
@@ -137,7 +137,7 @@ def test_the_optimised_spot_looks_better_to_the_judge_from_views_it_was_not_solv
     assert cracks_after <= cracks_before
     # salient features stay on one layer: no more salient seams than the min-cut left
     from fab.evaluate import render_mesh
-    from fab.seams import salient_seams
+    from fab.surface.seams import salient_seams
 
     rgb, _ = render_mesh(mesh, g.height_px, g.width_px, g.pixel_pitch_mm, float(g.z_mm[0]), 0.0, 0.0)
     seams_before = salient_seams(proj.alpha, rgb)
@@ -148,8 +148,8 @@ def test_the_optimised_spot_looks_better_to_the_judge_from_views_it_was_not_solv
 
 def test_a_large_stack_is_optimised_on_a_coarse_grid_and_carried_back_to_its_pixels():
     from fab.appearance.lit import INTER_REFLECTION_FILL
-    from fab.pipeline import SurfaceOptions, correct_layers
-    from fab.projection import project
+    from fab.surface.pipeline import SurfaceOptions, correct_layers
+    from fab.surface.projection import project
 
     mesh, g, _ = placed(EXAMPLE_SPOT, "+x", 64, layers=5)
     proj = project("mean-view", mesh, g, SurfaceOptions().projection)

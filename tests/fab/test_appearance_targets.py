@@ -144,8 +144,8 @@ def spot_choice(spot_path):
     from fab.appearance.correct import LookCorrection, correct_for_look, correct_to_targets
     from fab.appearance.lit import lit_fraction
     from fab.appearance.score import mesh_views, score_looks
-    from fab.pipeline import SurfaceOptions
-    from fab.projection import project
+    from fab.surface.pipeline import SurfaceOptions
+    from fab.surface.projection import project
     from profiles import load_tile
     from testdata import placed
 

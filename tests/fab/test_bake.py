@@ -1,4 +1,4 @@
-"""Tests for fab.bake: ambient occlusion against geometry with a known answer.
+"""Tests for fab.surface.bake: ambient occlusion against geometry with a known answer.
 
 The reference for the floor-and-wall case is a numerical integral over the hemisphere written
 here (scipy.integrate.quad), independent of the ray caster; the closed form
@@ -14,7 +14,7 @@ import pytest
 import trimesh
 from scipy import integrate
 
-from fab.bake import bake_ambient_occlusion, vertex_ambient_occlusion
+from fab.surface.bake import bake_ambient_occlusion, vertex_ambient_occlusion
 from fab.mesh import ColoredMesh, Material
 
 MESHES = Path(__file__).resolve().parents[2].parent / "shared" / "data" / "meshes"

@@ -289,7 +289,7 @@ def test_a_stack_too_big_for_its_disk_is_refused_before_any_work(tmp_path, spot_
     import shutil
     from collections import namedtuple
 
-    from fab.pipeline import place_surface
+    from fab.surface.pipeline import place_surface
 
     usage = namedtuple("usage", "total used free")
     calls = []
@@ -302,7 +302,7 @@ def test_a_stack_too_big_for_its_disk_is_refused_before_any_work(tmp_path, spot_
     monkeypatch.setattr(shutil, "disk_usage", tight)
     out = tmp_path / "deep" / "stack"
     source = str(spot_path) if kind == "mesh" else str(Path(__file__).resolve().parents[2] / "examples" / "emri" / "emri_small.dcm")
-    monkeypatch.setattr("fab.pipeline.compute_surface_layers", lambda *a, **k: pytest.fail("work started"))
+    monkeypatch.setattr("fab.surface.pipeline.compute_surface_layers", lambda *a, **k: pytest.fail("work started"))
     assert main(["compute", source, "--out", str(out), "--layers", "9", "--dpi", "300", "--quiet"]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and str(out) in err and "needs up to" in err and "1.0 MB is free" in err

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from fab.absorption import AirlightModel, apparent_colour, compensate_absorption, visible_range
-from fab.shadow import correct_shadow
-from fab.surface import OcclusionPlan
+from fab.surface.shadow import correct_shadow
+from fab.surface.mean_view import OcclusionPlan
 
 MODEL = AirlightModel(A=np.array([0.55, 0.5, 0.45]), sigma_per_mm=np.array([0.05, 0.04, 0.06]),
                       beta_per_mm=np.array([0.03, 0.035, 0.04]))

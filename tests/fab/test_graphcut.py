@@ -7,7 +7,7 @@ import itertools
 
 import numpy as np
 
-from fab.graphcut import cut_layer, saliency, threshold_layer
+from fab.surface.graphcut import cut_layer, saliency, threshold_layer
 
 
 def _energy(keep, hit, s, sal, weight):

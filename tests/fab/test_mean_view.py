@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from fab.kernels import check_cone_kernel, cone_kernel, cosine_kernel
-from fab.surface import OcclusionPlan, ambient_occlusion, mean_view_direction
+from fab.surface.kernels import check_cone_kernel, cone_kernel, cosine_kernel
+from fab.surface.mean_view import OcclusionPlan, ambient_occlusion, mean_view_direction
 
 
 def _lookup(opacity: np.ndarray, x: np.ndarray, y: np.ndarray) -> np.ndarray:

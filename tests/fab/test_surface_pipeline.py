@@ -13,9 +13,9 @@ import pytest
 
 from testdata import placed
 from fab.evaluate import render_mesh, score_view
-from fab.pipeline import SurfaceOptions, compute_surface_layers
-from fab.projection import ProjectionOptions
-from fab.seams import salient_seams
+from fab.surface.pipeline import SurfaceOptions, compute_surface_layers
+from fab.surface.projection import ProjectionOptions
+from fab.surface.seams import salient_seams
 
 OBLIQUE = [(30, 0), (30, 90), (30, 180), (30, 270), (40, 0), (40, 90), (40, 180), (40, 270)]
 RES = 256

@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fab.graphcut import saliency
+from fab.surface.graphcut import saliency
 
 __all__ = ["SeamScore", "salient_seams", "front_layer_index"]
 

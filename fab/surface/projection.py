@@ -1,7 +1,7 @@
 """Projecting the surface onto the layers: the mean-view method and the paper's baselines.
 
 Each method returns, per layer, a coverage (alpha in [0, 1]) and a linear-RGB albedo image;
-corrections (shadow, absorption) come afterwards in :mod:`fab.pipeline`. Methods are registered
+corrections (shadow, absorption) come afterwards in :mod:`fab.surface.pipeline`. Methods are registered
 by name in :data:`PROJECTIONS` so the command line and the benchmarks choose them the same way.
 
 Methods
@@ -27,10 +27,10 @@ from typing import Callable
 import numpy as np
 
 from fab.colour import linear_to_srgb
-from fab.graphcut import cut_layer, saliency, threshold_layer
+from fab.surface.graphcut import cut_layer, saliency, threshold_layer
 from fab.mesh import ColoredMesh, sample_albedo
-from fab.raycast import Hits, SurfaceCaster
-from fab.surface import OcclusionPlan
+from fab.surface.raycast import Hits, SurfaceCaster
+from fab.surface.mean_view import OcclusionPlan
 
 __all__ = ["Geometry", "ProjectionOptions", "LayerProjection", "PROJECTIONS", "project"]
 

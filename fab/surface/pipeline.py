@@ -1,12 +1,12 @@
 """The surface pipeline: placed mesh in, layer images out (paper 3.1, DESIGN 4).
 
 Stages, each timed: projection (view directions, ray casting, saliency, graph cut: see
-:mod:`fab.projection`), then the colour corrections, then encoding to 8-bit sRGB + alpha. The
+:mod:`fab.surface.projection`), then the colour corrections, then encoding to 8-bit sRGB + alpha. The
 corrections are by default those of the appearance model (:mod:`fab.appearance.correct`: the
 physical lit fraction of every layer, the medium along the viewing path, depth-graded targets
 chosen per stack by the judge, :mod:`fab.appearance.choose`, gamut mapping in Oklab);
 ``corrections="paper"`` keeps the paper's (ambient occlusion under the flattened occluder,
-:mod:`fab.shadow`, and linear compression into the fourth layer's range, :mod:`fab.absorption`)
+:mod:`fab.surface.shadow`, and linear compression into the fourth layer's range, :mod:`fab.absorption`)
 as the yardstick. Pure: arrays in, arrays out; no files.
 """
 
@@ -30,9 +30,9 @@ from fab.appearance.refine import RefineOptions, refine_over_views, refinement_v
 from fab.colour import linear_to_srgb, to_uint8
 from fab.mesh import ColoredMesh
 from fab.placement import Placement, place_on_tile
-from fab.projection import Geometry, LayerProjection, ProjectionOptions, project
-from fab.shadow import correct_shadow
-from fab.surface import OcclusionPlan
+from fab.surface.projection import Geometry, LayerProjection, ProjectionOptions, project
+from fab.surface.shadow import correct_shadow
+from fab.surface.mean_view import OcclusionPlan
 
 __all__ = ["SurfaceOptions", "SurfaceResult", "PlacedSurface", "place_surface", "compute_surface_layers",
            "correct_layers", "CORRECTIONS", "TARGETS"]
@@ -53,7 +53,7 @@ class SurfaceOptions:
     Attributes
     ----------
     method : str
-        A key of :data:`fab.projection.PROJECTIONS`.
+        A key of :data:`fab.surface.projection.PROJECTIONS`.
     projection : ProjectionOptions
     corrections : {"look", "paper"}
         Which corrections: on the appearance model, or the paper's.
@@ -254,7 +254,7 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
     notes : dict, optional
         Filled in with what the look correction chose (``"look"``: the parameters used and
         every candidate measured).
-    caster : fab.raycast.SurfaceCaster, optional
+    caster : fab.surface.raycast.SurfaceCaster, optional
         The placed mesh, needed by the refinement over views (``options.refine``).
 
     Returns
@@ -376,7 +376,7 @@ def compute_surface_layers(mesh_in_stack: ColoredMesh, geometry: Geometry, optio
     notes: dict = {}
     caster = None
     if options.refine is not None and options.corrections == "look":
-        from fab.raycast import SurfaceCaster
+        from fab.surface.raycast import SurfaceCaster
 
         caster = SurfaceCaster(mesh_in_stack)
     colour = correct_layers(proj.alpha, proj.albedo, geometry, options, plan, seconds, notes, caster)

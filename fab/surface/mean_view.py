@@ -2,7 +2,7 @@
 
 Both are correlations of the flattened occluder ``B`` (max opacity of the layers already printed,
 collapsed onto the plane one spacing in front, paper 3.1.2) with a fixed kernel
-(:mod:`fab.kernels`), computed with real FFTs. An :class:`OcclusionPlan` holds the kernels'
+(:mod:`fab.surface.kernels`), computed with real FFTs. An :class:`OcclusionPlan` holds the kernels'
 transforms, computed once per stack (they depend only on the image size, D and theta_max).
 
 Directions use image axes: x along columns, y along rows, z towards the viewer. In stack
@@ -18,7 +18,7 @@ import math
 import numpy as np
 import scipy.fft as sfft
 
-from fab.kernels import check_cone_kernel, cone_kernel, cone_kernel_radius, cosine_kernel
+from fab.surface.kernels import check_cone_kernel, cone_kernel, cone_kernel_radius, cosine_kernel
 
 __all__ = ["OcclusionPlan", "mean_view_direction", "ambient_occlusion"]
 
