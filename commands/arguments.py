@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 
-__all__ = ["colour_arg", "surround_arg", "SURROUND_MAX", "SURROUND_HELP"]
+__all__ = ["colour_arg", "surround_arg", "jobs_arg", "SURROUND_MAX", "SURROUND_HELP"]
 
 #: Brightest surround ``--surround`` takes, relative to the light falling on the stack.
 SURROUND_MAX = 10.0
@@ -48,4 +48,18 @@ def surround_arg(text: str) -> float:
         raise argparse.ArgumentTypeError(
             f"{text!r}: expected a number between 0 and {SURROUND_MAX:g} (the brightness of what the "
             "glass mirrors relative to the light on the stack; 1 is a uniformly lit white room)")
+    return value
+
+
+#: Most threads ``--jobs`` takes (each holds a band of every layer in memory).
+JOBS_MAX = 256
+
+
+def jobs_arg(text: str) -> int:
+    """``"4"``: how many threads, a whole number from 1 to :data:`JOBS_MAX`; argparse type."""
+    t = text.strip()
+    value = int(t) if t.isascii() and t.isdigit() else 0
+    if not 1 <= value <= JOBS_MAX:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive whole number of threads, "
+                                         f"at most {JOBS_MAX}")
     return value

@@ -25,7 +25,7 @@ class Progress:
         filled = int(round(width * done / total))
         bar = "#" * filled + "-" * (width - filled)
         end = "\n" if done == total else ""
-        unit = "step" if stage.startswith("optimis") else "layer"
+        unit = "step" if stage.startswith("optimis") else "band" if stage == "print pixels" else "layer"
         sys.stderr.write(f"\r{stage:>10} [{bar}] {unit} {done}/{total}  {time.perf_counter() - self.start:6.1f} s{end}")
         sys.stderr.flush()
 
@@ -59,13 +59,19 @@ def write_stack_folder(stack, out: str) -> int:
 
     try:
         write_stack(stack, out)
-    except FileExistsError as exc:
+    except OSError as exc:
+        return stack_write_failed(exc, out)
+    return 0
+
+
+def stack_write_failed(exc: OSError, out: str) -> int:
+    """Say why the stack folder ``out`` could not be written; the exit code (2: it exists and
+    is not a stack folder; 1: the write failed)."""
+    if isinstance(exc, FileExistsError):
         print(f"multilayer compute: error: {exc}", file=sys.stderr)
         return 2
-    except OSError as exc:
-        print(f"multilayer compute: error: cannot write {out}: {exc}", file=sys.stderr)
-        return 1
-    return 0
+    print(f"multilayer compute: error: cannot write {out}: {exc}", file=sys.stderr)
+    return 1
 
 
 def stack_tile(stack, folder, given: str | None = None):

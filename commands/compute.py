@@ -20,7 +20,7 @@ __all__ = ["add_parser", "run"]
 
 def add_parser(subparsers) -> argparse.ArgumentParser:
     from fab.appearance.correct import LookCorrection
-    from commands.arguments import SURROUND_HELP, colour_arg, surround_arg
+    from commands.arguments import SURROUND_HELP, colour_arg, jobs_arg, surround_arg
     from fab.surface.projection import PROJECTIONS, ProjectionOptions
 
     defaults = ProjectionOptions()
@@ -95,6 +95,12 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "which never have colour, default to mid grey")
     p.add_argument("--bake", choices=["none", "ambient"], default="none",
                    help="bake lighting into the colour: 'ambient' multiplies by mesh ambient occlusion")
+    p.add_argument("--jobs", type=jobs_arg, metavar="N",
+                   help="meshes: threads that make the print pixels at once (default: every core)")
+    p.add_argument("--whole-layers", action="store_true", dest="whole_layers",
+                   help="meshes above 1024 px: compute every layer whole at print resolution instead of "
+                        "deciding on a 1024 px working grid and making the print pixels in bands (the "
+                        "reference path: about 40 bytes of memory per print pixel)")
     p.add_argument("--quiet", action="store_true", help="no progress output")
     from commands.compute_volume import add_arguments
 
@@ -157,12 +163,13 @@ def _run_surface(args: argparse.Namespace) -> int:
     from fab.surface.pipeline import SurfaceOptions, compute_surface_layers, place_surface
     from fab.placement import ViewSpecError, parse_view
     from fab.surface.projection import ProjectionOptions
-    from fab.stack import Stack
+    from fab.cores import available_cores
+    from fab.surface.tiled import Tiling, coarse_factor, tiling_supports
     from profiles import ProfileError, load_tile
 
     from commands.compute_volume import volume_options_given
 
-    from commands.common import Progress, check_disk_space, file_sha256, write_stack_folder
+    from commands.common import Progress, check_disk_space, write_stack_folder
 
     progress = Progress(args.quiet)
     started = time.perf_counter()
@@ -227,28 +234,81 @@ def _run_surface(args: argparse.Namespace) -> int:
                  f"{placement.width_px} x {placement.height_px} px on {tile.id} "
                  f"(spacing {placement.spacing_mm:.3f} mm = {placement.spacing_px:.1f} px, "
                  f"theta_max {theta:.1f} deg, method {args.method}; {_medium_phrase(tile, surround)})")
+    tiling = Tiling(jobs=args.jobs or available_cores())
+    why_whole = tiling_supports(options)
+    if args.whole_layers:
+        why_whole = "--whole-layers"
+    tiled = why_whole is None and coarse_factor(geometry.height_px, geometry.width_px, tiling.working_px) > 1
+    if why_whole is not None and max(geometry.height_px, geometry.width_px) > tiling.working_px:
+        progress.say(f"{why_whole} needs every layer whole in memory (about "
+                     f"{40 * args.layers * geometry.height_px * geometry.width_px / 1e9:.1f} GB)")
+    if tiled:
+        return _write_tiled(args, placed, tile, options, tiling, theta, surround, absorption, load_seconds,
+                            progress, started)
     result = compute_surface_layers(placed.mesh, geometry, options, progress)
-    steps = options.describe(result.notes)
+    stack = _stack(args, placement, tile, options, result.notes, theta, surround, absorption,
+                   {"load": load_seconds, **result.seconds}, images=result.images,
+                   coverage=[int((im[..., 3] > 0).sum()) for im in result.images])
+    t0 = time.perf_counter()
+    failed = write_stack_folder(stack, args.out)
+    if failed:
+        return failed
+    return _summary(args, stack, stack.extra["seconds"], time.perf_counter() - t0, started, theta)
+
+
+def _stack(args, placement, tile, options, notes: dict, theta: float, surround: float, absorption: bool,
+           seconds: dict, images: list, coverage: list, tiling: dict | None = None):
+    """The stack (its manifest, and the layers when they are in memory)."""
+    from fab.stack import Stack
+
+    from commands.common import file_sha256
+
+    steps = options.describe(notes)
     steps["view"] = args.view
     steps["surround"] = surround
     steps["bake"] = args.bake
     steps["default_colour"] = None if args.default_colour is None else list(args.default_colour)
+    if tiling is not None:
+        steps["tiling"] = tiling
     if absorption:
         steps["absorption"]["calibrated"] = tile.airlight.calibrated
-    seconds = {"load": load_seconds, **result.seconds}
-    stack = Stack(
-        kind="surface", images=result.images, z_mm=placement.z_mm, pixel_pitch_mm=placement.pixel_pitch_mm,
+    return Stack(
+        kind="surface", images=images, z_mm=placement.z_mm, pixel_pitch_mm=placement.pixel_pitch_mm,
         theta_max_deg=theta, tile=tile.to_manifest(), model_to_stack=placement.model_to_stack,
         source={"file": str(Path(args.mesh)), "sha256": file_sha256(Path(args.mesh))},
         steps=steps,
         extra={"seconds": {k: round(v, 4) for k, v in seconds.items()},
                "scale_mm_per_unit": placement.scale,
-               "coverage_px": [int((im[..., 3] > 0).sum()) for im in result.images]})
+               "coverage_px": coverage},
+        size_px=(placement.height_px, placement.width_px))
+
+
+def _write_tiled(args, placed, tile, options, tiling, theta: float, surround: float, absorption: bool,
+                 load_seconds: float, progress, started: float) -> int:
+    """The tiled pipeline (:mod:`fab.surface.tiled`), every layer written band by band into the
+    stack folder as it is made."""
+    from fab.exchange.stack_folder import streamed_stack
+    from fab.surface.tiled import compute_surface_tiled
+
+    from commands.common import stack_write_failed
+
+    placement, geometry = placed.placement, placed.geometry
     t0 = time.perf_counter()
-    failed = write_stack_folder(stack, args.out)
-    if failed:
-        return failed
-    seconds["write"] = time.perf_counter() - t0
+    try:
+        with streamed_stack(args.out, args.layers, geometry.height_px, geometry.width_px) as layers:
+            result = compute_surface_tiled(placed.mesh, geometry, options, layers, tiling, progress)
+            stack = _stack(args, placement, tile, options, result.notes, theta, surround, absorption,
+                           {"load": load_seconds, **result.seconds}, images=[],
+                           coverage=result.stats["kept_px"], tiling=result.tiling)
+            layers.finish(stack)
+    except OSError as exc:
+        return stack_write_failed(exc, args.out)
+    write = time.perf_counter() - t0 - sum(result.seconds.values())
+    return _summary(args, stack, stack.extra["seconds"], write, started, theta)
+
+
+def _summary(args, stack, seconds: dict, write_s: float, started: float, theta: float) -> int:
+    seconds = {**seconds, "write": write_s}
     total = time.perf_counter() - started
     print(f"wrote {args.out}: {stack.n_layers} layers, {stack.width_px} x {stack.height_px} px "
           f"({stack.pixel_pitch_mm * 1000:.1f} um pixels), theta_max {theta:.1f} deg, "

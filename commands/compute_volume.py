@@ -27,7 +27,7 @@ _SURFACE_ONLY = {"method": "mean-view", "no_graphcut": False, "no_shadow_correct
                  "no_absorption": False, "compress_layers": None, "default_colour": None,
                  "bake": "none", "corrections": "look", "shadow_level": None, "design_angle": None,
                  "refine": False, "surround": None, "contrast": None, "grading": None,
-                 "optimise": "none"}
+                 "optimise": "none", "jobs": None, "whole_layers": False}
 
 
 #: Volume-only options and their defaults: given with a mesh they are an error, not ignored.

@@ -127,7 +127,11 @@ def run(args: argparse.Namespace) -> int:
 
     folder = Path(args.folder)
     try:
-        stack = read_stack(folder)
+        # the layers of a large surface stack are decoded one at a time onto the preview's grid
+        # (a large tile's stack need not fit in memory); others are read at once
+        stack = read_stack(folder, lazy="auto")
+        if stack.kind == "volume":
+            stack.images = list(stack.images)
     except Exception as exc:  # StackFormatError, or a manifest malformed beyond what it checks
         print(f"multilayer preview: cannot read stack folder {folder}: {exc}", file=sys.stderr)
         return 2

@@ -210,13 +210,20 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     started = time.perf_counter()
     size = int(getattr(args, "preview_px", None) or DEFAULT_PREVIEW_PX)
     html = getattr(args, "html", True)
-    if html:  # decode the print once: the page's grid, then the preview's from it
-        from fab.webview.page import MAX_PAGE_PX
+    from fab.exchange.stack_folder import StackFormatError
 
-        page_layers = look_layers(stack.images, stack.pixel_pitch_mm, max(MAX_PAGE_PX, size))
-        layers = page_layers.reduced(size)
-    else:
-        page_layers, layers = None, look_layers(stack.images, stack.pixel_pitch_mm, size)
+    shape = (stack.height_px, stack.width_px)
+    try:
+        if html:  # decode the print once, a layer at a time: the page's grid, then the preview's from it
+            from fab.webview.page import MAX_PAGE_PX
+
+            page_layers = look_layers(stack.images, stack.pixel_pitch_mm, max(MAX_PAGE_PX, size), shape)
+            layers = page_layers.reduced(size)
+        else:
+            page_layers, layers = None, look_layers(stack.images, stack.pixel_pitch_mm, size, shape)
+    except StackFormatError as exc:
+        print(f"multilayer preview: cannot read stack folder {folder}: {exc}", file=sys.stderr)
+        return 2
     h, w = layers.shape
     rgba = printed_rgba(layers)
     z = np.asarray(stack.z_mm, np.float64)

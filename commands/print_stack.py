@@ -202,7 +202,7 @@ def _load_new(args):
         raise _Fail(2, "--dry-run prints on the simulated printer: leave out --device (or give "
                        "--device sim://... without --dry-run)")
     printer = load_printer(args.printer)
-    stack = read_stack(args.stack)
+    stack = read_stack(args.stack, lazy="auto")  # a large tile's layers: one at a time
     tile = stack_tile(stack, args.stack, args.tile)
     check_stack_fits_tile(stack, tile, str(args.stack))
     return printer, tile, stack
@@ -225,12 +225,20 @@ def _driver(printer, tile, stack, device: str, args, *, dry: bool):
         raise _Fail(2, str(exc)) from None
 
 
+#: Longer side of the dry run's pictures, pixels (larger stacks are shown area-averaged).
+DRY_RUN_PX = 1024
+
+
 def _dry_run_pictures(folder, driver, runner, journal, stack) -> list[str]:
     from drivers.jobs.dryrun import write_dry_run_pictures
     import numpy as np
 
+    from fab.appearance.stack_look import preview_grid
+
     layers, labels = [], []
-    shape = (stack.height_px, stack.width_px)
+    # the pictures are bounded (a large tile's printed layers are area-averaged onto them)
+    shape = preview_grid(stack.height_px, stack.width_px, DRY_RUN_PX)
+    pitch_mm = stack.pixel_pitch_mm * stack.width_px / shape[1]
     for t in journal.tiles:
         if t.state == "done":
             prepared = runner.prepared.get(t.index) or driver.prepare(t.index)
@@ -240,7 +248,7 @@ def _dry_run_pictures(folder, driver, runner, journal, stack) -> list[str]:
             layers.append(np.zeros(shape + (4,), np.float32))
             labels.append(f"tile {t.index:02d} ({t.state})")
     paths = write_dry_run_pictures(folder.path / "dry-run", layers, stack.z_mm,
-                                   stack.pixel_pitch_mm, stack.theta_max_deg, tile_labels=labels,
+                                   pitch_mm, stack.theta_max_deg, tile_labels=labels,
                                    kind=stack.kind)
     return [str(p) for p in paths]
 
@@ -347,7 +355,7 @@ def _run(args, JobFolder, jobs_root) -> int:
         if args.resume:
             printer, tile = folder.load_profiles()
             folder.check_stack()
-            stack = read_stack(folder.manifest["stack"]["path"])
+            stack = read_stack(folder.manifest["stack"]["path"], lazy="auto")
             if args.device and dry:
                 raise _Fail(2, "a dry-run job prints on the simulator: leave out --device")
         device = (dry_run_uri(printer, folder.path) if dry else

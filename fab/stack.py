@@ -49,6 +49,10 @@ class Stack:
         Which pipeline steps ran and with what parameters.
     extra : dict
         Anything else worth keeping in the manifest (timings, statistics).
+    size_px : (height, width) or None
+        The layers' size, needed when ``images`` is empty (a stack whose layers were written to
+        its folder band by band, :func:`fab.exchange.stack_folder.streamed_stack`) or decoded
+        only when used (:class:`fab.exchange.stack_folder.LayerImages`).
     """
 
     kind: str
@@ -61,18 +65,19 @@ class Stack:
     source: dict[str, Any] = field(default_factory=dict)
     steps: dict[str, Any] = field(default_factory=dict)
     extra: dict[str, Any] = field(default_factory=dict)
+    size_px: tuple[int, int] | None = None
 
     @property
     def height_px(self) -> int:
-        return int(self.images[0].shape[0])
+        return int(self.size_px[0]) if self.size_px is not None else int(self.images[0].shape[0])
 
     @property
     def width_px(self) -> int:
-        return int(self.images[0].shape[1])
+        return int(self.size_px[1]) if self.size_px is not None else int(self.images[0].shape[1])
 
     @property
     def n_layers(self) -> int:
-        return len(self.images)
+        return len(self.images) if len(self.images) else len(self.z_mm)
 
     @property
     def spacing_mm(self) -> float:

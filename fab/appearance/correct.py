@@ -44,7 +44,7 @@ from fab.appearance.look import medium_terms
 from fab.appearance.targets import LayerTargets
 
 __all__ = ["LookCorrection", "layer_box", "target_look", "correct_for_look", "correct_to_targets",
-           "uniform_targets", "print_for_look"]
+           "correct_layer_to_target", "uniform_targets", "print_for_look"]
 
 #: Smallest light-times-transmittance a print is solved for; below it a pixel shows only airlight.
 _MIN_REACH = 1e-4
@@ -158,7 +158,6 @@ def correct_to_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
     L = alpha.shape[0]
     if targets.n_layers != L:
         raise ValueError(f"{targets.n_layers} layer targets for {L} layers")
-    medium_model = model if medium else None
     out = np.array(albedo, np.float32, copy=True)
     for k in range(L):
         inked = alpha[k] > 0
@@ -168,9 +167,35 @@ def correct_to_targets(albedo: np.ndarray, alpha: np.ndarray, lit: LitFraction |
             e = lit.layer(k)[inked]
         else:
             e = np.ones(int(inked.sum()), np.float32)
-        lo, reach = layer_box(e, z[k] - z[0], medium_model, design_theta_deg)
-        out[k][inked] = print_for_look(targets.look(k, albedo[k][inked]), lo, reach)
+        out[k][inked] = correct_layer_to_target(k, albedo[k][inked], e, float(z[k] - z[0]), model, targets,
+                                                design_theta_deg, medium)
     return out
+
+
+def correct_layer_to_target(k: int, albedo: np.ndarray, lit: np.ndarray, depth_mm: float,
+                            model: AirlightModel | None, targets: LayerTargets, design_theta_deg: float = 0.0,
+                            medium: bool = True) -> np.ndarray:
+    """The printed colours of some of layer k's pixels (:func:`correct_to_targets` for one layer).
+
+    Parameters
+    ----------
+    k : int
+    albedo : (N, 3) float
+        Wanted colour, linear RGB.
+    lit : (N,) float
+        Lit fraction of those pixels (ones: fully lit).
+    depth_mm : float
+        The layer's depth behind the front layer.
+    model, targets, design_theta_deg, medium
+        As :func:`correct_to_targets`.
+
+    Returns
+    -------
+    (N, 3) float32
+        Linear RGB to print, in [0, 1].
+    """
+    lo, reach = layer_box(lit, depth_mm, model if medium else None, design_theta_deg)
+    return print_for_look(targets.look(k, albedo), lo, reach)
 
 
 def print_for_look(wanted: np.ndarray, lo: np.ndarray, reach: np.ndarray) -> np.ndarray:

@@ -42,7 +42,14 @@ def oklab_to_linear(lab: np.ndarray) -> np.ndarray:
 
 
 def _inside(rgb: np.ndarray, lo: np.ndarray, hi: np.ndarray, tol: float) -> np.ndarray:
-    return np.all((rgb >= lo - tol) & (rgb <= hi + tol), axis=-1)
+    return _within(rgb, lo - tol, hi + tol)
+
+
+def _within(rgb: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """(N,) bool: every channel of (N, 3) ``rgb`` in [lo, hi] (the channels and'ed one by one:
+    much faster than a reduction over a last axis of 3)."""
+    ok = (rgb >= lo) & (rgb <= hi)
+    return ok[:, 0] & ok[:, 1] & ok[:, 2]
 
 
 def _neutral_anchor(lightness: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int) -> np.ndarray:
@@ -100,10 +107,11 @@ def map_into_box(wanted: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int 
         anchor = linear_to_oklab(anchor_rgb)
         s_in = np.zeros(w.shape[0])   # fraction of the way known to be inside
         s_out = np.ones(w.shape[0])   # known to be outside
+        slack_lo, slack_hi = l_ - tol, h_ + tol
         for _ in range(steps):
             s = 0.5 * (s_in + s_out)
             rgb = oklab_to_linear(anchor + s[:, None] * (target - anchor))
-            ok = _inside(rgb, l_, h_, tol)
+            ok = _within(rgb, slack_lo, slack_hi)
             s_in = np.where(ok, s, s_in)
             s_out = np.where(ok, s_out, s)
         out[outside] = oklab_to_linear(anchor + s_in[:, None] * (target - anchor))

@@ -25,6 +25,7 @@ the tile. The cost is then nearly independent of the print resolution. The brute
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
@@ -33,6 +34,7 @@ from scipy import sparse
 
 from fab.appearance.cone import sunflower_offsets
 from fab.area_resample import area_resize
+from fab.cores import available_cores
 
 __all__ = ["LitFraction", "lit_fraction", "DEFAULT_DIRECTIONS", "DEFAULT_PX_PER_SPACING",
            "INTER_REFLECTION_FILL"]
@@ -52,11 +54,12 @@ INTER_REFLECTION_FILL = 0.15
 Progress = Callable[[str, int, int], None]
 
 
-def _linear_weights(n_out: int, n_in: int, cells_per_out: float) -> sparse.csr_matrix:
+def linear_weights(n_out: int, n_in: int, cells_per_out: float, start: int = 0) -> sparse.csr_matrix:
     """(n_out, n_in) sparse float32 linear interpolation from a coarse grid of ``n_in`` cells to
     ``n_out`` cells, where one output cell spans ``cells_per_out`` coarse cells and both grids
-    start at the same edge. Values beyond the first and last coarse centres are held constant."""
-    u = (np.arange(n_out) + 0.5) * cells_per_out - 0.5
+    start at the same edge. Values beyond the first and last coarse centres are held constant.
+    ``start`` makes the rows those of output cells ``start .. start + n_out - 1`` (a window)."""
+    u = (np.arange(start, start + n_out) + 0.5) * cells_per_out - 0.5
     u = np.clip(u, 0.0, n_in - 1.0)
     i0 = np.minimum(np.floor(u).astype(np.int64), max(n_in - 2, 0))
     frac = (u - i0).astype(np.float32)
@@ -107,7 +110,7 @@ class LitFraction:
 
     def _weights(self, height: int, width: int) -> tuple[sparse.csr_matrix, sparse.csr_matrix]:
         h, w = self.coarse.shape[1:]
-        return _linear_weights(height, h, h / height), _linear_weights(width, w, w / width)
+        return linear_weights(height, h, h / height), linear_weights(width, w, w / width)
 
     def layer(self, k: int, height: int | None = None, width: int | None = None) -> np.ndarray:
         """Layer k's lit fraction on a grid of (height, width) cells covering the tile.
@@ -126,6 +129,21 @@ class LitFraction:
         width = self.shape[1] if width is None else int(width)
         wy, wx = self._weights(height, width)
         out = np.clip(np.asarray(wy @ (wx @ self.coarse[k].T).T, np.float32), 0.0, 1.0)
+        if self.fill:
+            out = np.float32(self.fill) + np.float32(1.0 - self.fill) * out
+        return out
+
+    def window(self, k: int, r0: int, r1: int) -> np.ndarray:
+        """Rows ``r0:r1`` of :meth:`layer` on the default grid, computed for those rows alone
+        (the same sums in the same order, so the same values).
+
+        Returns
+        -------
+        (r1 - r0, W) float32 in [0, 1]
+        """
+        height, width = self.shape
+        wy, wx = self._weights(height, width)
+        out = np.clip(np.asarray(wy[r0:r1] @ (wx @ self.coarse[k].T).T, np.float32), 0.0, 1.0)
         if self.fill:
             out = np.float32(self.fill) + np.float32(1.0 - self.fill) * out
         return out
@@ -250,25 +268,37 @@ def lit_fraction(alpha: np.ndarray, z_mm, pitch_mm: float, cone_rad: float,
     offsets, shift, reach, pad, clear = frame.offsets, frame.shift, frame.reach, frame.pad, frame.clear
     r0, r1, c0, c1 = frame.region
     hh, ww = r1 - r0, c1 - c0
-    total = np.zeros((L, hh, ww), np.float32)
     first = frame.first
-    for n in range(offsets.shape[0]):
-        through = None  # C on the sheared grid (hh + 2 reach, ww + 2 reach); None while all clear
-        for k in range(first + 1, L):
-            j = k - 1
-            if j in clear:
-                sy, sx = shift[j, n, 1], shift[j, n, 0]
-                t = _slice(clear[j], pad + sy, pad + sx, hh + 2 * reach, ww + 2 * reach)
-                if through is None:
-                    through = t.copy()
-                else:
-                    through *= t
-            sy, sx = shift[k, n, 1], shift[k, n, 0]
-            total[k] += _slice(through, reach - sy, reach - sx, hh, ww)
-        if progress is not None and (n + 1) % 32 == 0:
-            progress("lit fraction", n + 1, offsets.shape[0])
+
+    def accumulate(directions_range: range) -> np.ndarray:
+        """The sum over some directions of the light getting through to every layer."""
+        total = np.zeros((L, hh, ww), np.float32)
+        for n in directions_range:
+            through = None  # C on the sheared grid (hh + 2 reach, ww + 2 reach); None while all clear
+            for k in range(first + 1, L):
+                j = k - 1
+                if j in clear:
+                    sy, sx = shift[j, n, 1], shift[j, n, 0]
+                    t = _slice(clear[j], pad + sy, pad + sx, hh + 2 * reach, ww + 2 * reach)
+                    if through is None:
+                        through = t.copy()
+                    else:
+                        through *= t
+                sy, sx = shift[k, n, 1], shift[k, n, 0]
+                total[k] += _slice(through, reach - sy, reach - sx, hh, ww)
+        return total
+
+    # the directions in chunks on every core (NumPy releases the GIL in the products and sums);
+    # the chunks are summed in order, so the result does not depend on the number of threads
+    count = offsets.shape[0]
+    chunk = max(1, math.ceil(count / 16))
+    chunks = [range(a, min(a + chunk, count)) for a in range(0, count, chunk)]
+    total = np.zeros((L, hh, ww), np.float32)
+    with ThreadPoolExecutor(max_workers=available_cores()) as pool:
+        for i, part in enumerate(pool.map(accumulate, chunks)):
+            total += part
+            if progress is not None:
+                progress("lit fraction", chunks[i].stop, count)
     lit[first + 1:, r0:r1, c0:c1] = total[first + 1:] / np.float32(offsets.shape[0])
     np.clip(lit, 0.0, 1.0, out=lit)
-    if progress is not None:
-        progress("lit fraction", offsets.shape[0], offsets.shape[0])
     return LitFraction(lit, (H, W), int(directions))

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fab.appearance.lit import DEFAULT_PX_PER_SPACING, _linear_weights, _slice, sheared_frame, working_grid
+from fab.appearance.lit import DEFAULT_PX_PER_SPACING, linear_weights, _slice, sheared_frame, working_grid
 from fab.area_resample import area_weights
 
 __all__ = ["LitWithAdjoint", "lit_with_adjoint"]
@@ -150,8 +150,8 @@ def lit_with_adjoint(alpha: np.ndarray, z_mm, pitch_mm: float, cone_rad: float, 
             total[k] += _slice(through, reach - shift[k, n, 1], reach - shift[k, n, 0], hh, ww)
     E = np.ones((L, h, w), np.float32)
     E[first + 1:, r0:r1, c0:c1] = total[first + 1:] / np.float32(offsets.shape[0])
-    wy = _linear_weights(H, h, h / H)
-    wx = _linear_weights(W, w, w / W)
+    wy = linear_weights(H, h, h / H)
+    wx = linear_weights(W, w, w / W)
     lit = np.stack([np.asarray(wy @ (wx @ E[k].T).T, np.float32) for k in range(L)])
     lit = np.float32(fill) + np.float32(1.0 - fill) * lit
     state.update(wy=wy, wx=wx, ay=ay, ax=ax, region=(r0, r1, c0, c1), reach=reach, pad=pad, shift=shift,

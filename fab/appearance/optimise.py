@@ -503,10 +503,10 @@ def salient_pixels(alpha: np.ndarray, straight_on: ViewTarget, quantile: float =
 
 def _upsample_bilinear(image: np.ndarray, height: int, width: int) -> np.ndarray:
     """(h, w, ...) -> (height, width, ...) by bilinear interpolation between cell centres."""
-    from fab.appearance.lit import _linear_weights
+    from fab.appearance.lit import linear_weights
 
     h, w = image.shape[:2]
-    wy, wx = _linear_weights(height, h, h / height), _linear_weights(width, w, w / width)
+    wy, wx = linear_weights(height, h, h / height), linear_weights(width, w, w / width)
     flat = image.reshape(h, w, -1)
     out = np.stack([np.asarray(wy @ (wx @ flat[..., c].T).T, np.float32) for c in range(flat.shape[2])], axis=-1)
     return out.reshape((height, width) + image.shape[2:])

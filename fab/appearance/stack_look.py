@@ -15,7 +15,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fab.absorption import AirlightModel
-from fab.area_resample import area_resize
+from fab.area_resample import area_resample, area_resize, area_weights
 from fab.colour import from_uint8, linear_to_srgb, srgb8_to_linear
 
 __all__ = ["LookLayers", "look_layers", "tile_airlight", "tile_light_cone_rad", "printed_rgba"]
@@ -69,39 +69,76 @@ def preview_grid(height: int, width: int, max_px: int | None) -> tuple[int, int]
     return max(1, int(round(height * f))), max(1, int(round(width * f)))
 
 
-def look_layers(images, pitch_mm: float, max_px: int | None = None) -> LookLayers:
+#: Print rows decoded at once when a large layer is area-averaged onto a smaller grid.
+_BAND_ROWS = 512
+#: Layers with more pixels than this are area-averaged band by band (bounded memory).
+_BANDED_PX = 1 << 22
+
+
+def look_layers(images, pitch_mm: float, max_px: int | None = None,
+                size_px: tuple[int, int] | None = None) -> LookLayers:
     """Decode RGBA layer images (sRGB colour, alpha coverage) onto a grid of at most ``max_px``.
 
     Parameters
     ----------
     images : sequence of (H, W, 4) uint8
+        Read one at a time (a :class:`fab.exchange.stack_folder.LayerImages` decodes each when
+        it is asked for); a large layer is area-averaged in bands of rows, so memory holds one
+        decoded layer and the small grid.
     pitch_mm : float
         Print pixel size, mm.
     max_px : int or None
         Longer side of the grid; None keeps the print grid.
+    size_px : (H, W), optional
+        The images' size, when it is known without decoding one.
 
     Returns
     -------
     LookLayers
     """
-    H, W = images[0].shape[:2]
+    H, W = size_px if size_px is not None else images[0].shape[:2]
     h, w = preview_grid(H, W, max_px)
     L = len(images)
     colour = np.zeros((L, h, w, 3), np.float32)
     alpha = np.zeros((L, h, w), np.float32)
-    for k, image in enumerate(images):
-        a = from_uint8(image[..., 3])
-        if not a.any():
-            continue
-        premult = srgb8_to_linear(image[..., :3]) * a[..., None]
-        if (h, w) != (H, W):
-            premult = area_resize(premult, h, w)
-            a = area_resize(a, h, w)
+    for k in range(L):
+        image = images[k]
+        if (h, w) != (H, W) and H * W > _BANDED_PX:
+            premult, a = _premultiplied_banded(image, h, w)
+        else:
+            a = from_uint8(image[..., 3])
+            if not a.any():
+                continue
+            premult = srgb8_to_linear(image[..., :3]) * a[..., None]
+            if (h, w) != (H, W):
+                premult = area_resize(premult, h, w)
+                a = area_resize(a, h, w)
+        del image
         alpha[k] = a
         np.divide(premult, np.maximum(a, 1e-12)[..., None], out=colour[k])
         colour[k][a <= 0] = 0.0
     np.clip(colour, 0.0, 1.0, out=colour)
     return LookLayers(colour, alpha, float(pitch_mm) * W / w, W / w)
+
+
+def _premultiplied_banded(image: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+    """Premultiplied linear colour (h, w, 3) and coverage (h, w) of an (H, W, 4) uint8 layer
+    area-averaged onto (h, w), :data:`_BAND_ROWS` rows at a time (the same weights as
+    :func:`fab.area_resample.area_resize`)."""
+    H = image.shape[0]
+    wy = area_weights(H, h).tocsc()
+    premult = np.zeros((h, w * 3), np.float32)
+    alpha = np.zeros((h, w), np.float32)
+    for r0 in range(0, H, _BAND_ROWS):
+        band = image[r0:r0 + _BAND_ROWS]
+        a = from_uint8(band[..., 3])
+        if not a.any():
+            continue
+        rows = wy[:, r0:r0 + band.shape[0]]
+        pm = area_resample(srgb8_to_linear(band[..., :3]) * a[..., None], w, 1)
+        premult += np.asarray(rows @ pm.reshape(band.shape[0], -1), np.float32)
+        alpha += np.asarray(rows @ area_resample(a, w, 1), np.float32)
+    return premult.reshape(h, w, 3), alpha
 
 
 def printed_rgba(layers: LookLayers) -> np.ndarray:

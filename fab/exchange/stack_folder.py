@@ -11,19 +11,21 @@ from __future__ import annotations
 import json
 import os
 import struct
+from contextlib import contextmanager
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator, Sequence
 
 import numpy as np
 from PIL import Image
 
 from fab.exchange.atomic import atomic_directory
 from fab.exchange.library_output import describe, held_library_output
+from fab.exchange.png_rows import PngRowWriter
 from fab.exchange.stack_manifest import (REQUIRED_FIELDS, LayerEntry, ManifestError,
                                          check_manifest)
 from fab.stack import STACK_FORMAT, STACK_VERSION, Stack
 
-__all__ = ["write_stack", "read_stack", "StackFormatError", "layer_file_name", "png_size"]
+__all__ = ["write_stack", "streamed_stack", "StreamedLayers", "read_stack", "LayerImages", "StackFormatError", "layer_file_name", "png_size"]
 
 
 class StackFormatError(ValueError):
@@ -75,6 +77,13 @@ def manifest(stack: Stack) -> dict[str, Any]:
     )
 
 
+def _check_replaceable(folder: Path) -> None:
+    """FileExistsError unless ``folder`` is absent, empty or a stack folder."""
+    if folder.exists() and (not folder.is_dir() or (any(folder.iterdir()) and not (folder / "stack.json").is_file())):
+        raise FileExistsError(f"{folder}: exists and is not a stack folder; refusing to replace it "
+                              "(choose another --out)")
+
+
 def write_stack(stack: Stack, folder: str | os.PathLike, overwrite: bool = True) -> Path:
     """Write ``stack`` to ``folder`` atomically and return the folder's path.
 
@@ -83,9 +92,7 @@ def write_stack(stack: Stack, folder: str | os.PathLike, overwrite: bool = True)
     files.
     """
     folder = Path(folder)
-    if folder.exists() and (not folder.is_dir() or (any(folder.iterdir()) and not (folder / "stack.json").is_file())):
-        raise FileExistsError(f"{folder}: exists and is not a stack folder; refusing to replace it "
-                              "(choose another --out)")
+    _check_replaceable(folder)
     if stack.n_layers != len(stack.z_mm):
         raise ValueError("stack has %d images but %d depths" % (stack.n_layers, len(stack.z_mm)))
     with atomic_directory(folder, overwrite=overwrite) as tmp:
@@ -97,6 +104,60 @@ def write_stack(stack: Stack, folder: str | os.PathLike, overwrite: bool = True)
         text = json.dumps(manifest(stack), indent=2)
         (tmp / "stack.json").write_text(text + "\n", encoding="utf-8")
     return folder
+
+
+class StreamedLayers:
+    """The layer PNGs of a stack being written band by band (:func:`streamed_stack`).
+
+    ``write(k, rows)`` appends (n, W, 4) uint8 rows to layer k, top to bottom; ``finish(stack)``
+    gives the manifest (a :class:`Stack` whose ``images`` may be empty).
+    """
+
+    def __init__(self, folder: Path, n_layers: int, height: int, width: int):
+        self._writers = [PngRowWriter(folder / layer_file_name(k), width, height, PNG_LEVEL)
+                         for k in range(n_layers)]
+        self.stack: Stack | None = None
+
+    def write(self, k: int, rows: np.ndarray) -> None:
+        self._writers[k].write(rows)
+
+    def finish(self, stack: Stack) -> None:
+        """The stack's manifest; every layer must be complete."""
+        if stack.n_layers != len(self._writers):
+            raise ValueError(f"stack has {stack.n_layers} layers, {len(self._writers)} were written")
+        for w in self._writers:
+            w.close()
+        self.stack = stack
+
+    def abandon(self) -> None:
+        for w in self._writers:
+            w.abandon()
+
+
+@contextmanager
+def streamed_stack(folder: str | os.PathLike, n_layers: int, height: int, width: int,
+                   overwrite: bool = True) -> Iterator[StreamedLayers]:
+    """Write a stack folder whose layers arrive band by band: atomically, as :func:`write_stack`.
+
+    The block writes every layer's rows through the yielded :class:`StreamedLayers` and ends
+    with its ``finish(stack)``; then ``stack.json`` is written and the folder moved into place.
+    On an exception, or without ``finish``, nothing is left behind and an existing ``folder``
+    is untouched.
+    """
+    folder = Path(folder)
+    _check_replaceable(folder)
+    with atomic_directory(folder, overwrite=overwrite) as tmp:
+        layers = StreamedLayers(tmp, n_layers, height, width)
+        try:
+            yield layers
+        except BaseException:
+            layers.abandon()
+            raise
+        if layers.stack is None:
+            layers.abandon()
+            raise ValueError(f"{folder}: the stack's layers were not finished")
+        text = json.dumps(manifest(layers.stack), indent=2)
+        (tmp / "stack.json").write_text(text + "\n", encoding="utf-8")
 
 
 #: Largest ``stack.json`` read: a manifest is a few kB; more means the file is not one.
@@ -159,11 +220,38 @@ def _read_manifest(path: Path, folder: Path) -> Any:
         raise StackFormatError(f"{path}: cannot be read ({exc.strerror or exc})") from None
 
 
-def read_stack(folder: str | os.PathLike) -> Stack:
+class LayerImages(Sequence):
+    """A stack's layer images decoded one at a time, when they are asked for.
+
+    Every layer's PNG header has been checked against the manifest already; ``images[k]``
+    decodes layer k (StackFormatError when its data is damaged) and keeps nothing, so a stack
+    larger than memory can be read a layer at a time.
+    """
+
+    def __init__(self, folder: Path, entries: list, width: int, height: int):
+        self._folder, self._entries = folder, entries
+        self.width, self.height = int(width), int(height)
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+    def __getitem__(self, k):
+        if isinstance(k, slice):
+            return [self[i] for i in range(*k.indices(len(self)))]
+        return _read_layer(self._folder, self._entries[k], self.width, self.height)
+
+
+#: Largest stack (bytes of RGBA layers) ``read_stack(..., lazy="auto")`` reads whole.
+EAGER_BYTES = 256 << 20
+
+
+def read_stack(folder: str | os.PathLike, lazy: bool | str = False) -> Stack:
     """Read a stack folder written by :func:`write_stack` (or any tool following DESIGN 3).
 
     Every field is checked (:func:`fab.exchange.stack_manifest.check_manifest`) and every layer
     image's size is read from its PNG header and compared with the manifest before it is decoded.
+    With ``lazy`` the images are a :class:`LayerImages`, decoded one at a time when used;
+    ``lazy="auto"`` does that only for stacks of more than :data:`EAGER_BYTES`.
 
     Raises
     ------
@@ -179,7 +267,17 @@ def read_stack(folder: str | os.PathLike) -> Stack:
     except ManifestError as exc:
         raise StackFormatError(f"{path}: {exc}") from None
     width, height = data["width_px"], data["height_px"]
-    images = [_read_layer(folder, entry, width, height) for entry in entries]
+    if lazy == "auto":
+        lazy = len(entries) * width * height * 4 > EAGER_BYTES
+    if lazy:
+        for entry in entries:
+            size = png_size(folder / entry.image)
+            if size != (width, height):
+                raise StackFormatError(f"{folder / entry.image}: {size[0]}x{size[1]} px, manifest says "
+                                       f"{width}x{height}")
+        images = LayerImages(folder, entries, width, height)
+    else:
+        images = [_read_layer(folder, entry, width, height) for entry in entries]
     return Stack(
         kind=data["kind"],
         images=images,
@@ -191,4 +289,5 @@ def read_stack(folder: str | os.PathLike) -> Stack:
         source=data["source"],
         steps=data["steps"],
         extra={k: v for k, v in data.items() if k not in REQUIRED_FIELDS},
+        size_px=(int(height), int(width)),
     )

@@ -24,7 +24,7 @@ from fab.appearance.choose import (CONTRAST_CAP, DEFAULT_GRADINGS, DEFAULT_SHADO
                                    choose_compression, choose_targets)
 from fab.appearance.correct import LookCorrection, correct_to_targets, uniform_targets
 from fab.appearance.targets import LayerTargets
-from fab.appearance.lit import INTER_REFLECTION_FILL, lit_fraction
+from fab.appearance.lit import INTER_REFLECTION_FILL, LitFraction, lit_fraction
 from fab.appearance.optimise import OPTIMISE_MODES, OptimiseOptions, optimise_stack
 from fab.appearance.refine import RefineOptions, refine_over_views, refinement_views, view_targets
 from fab.colour import linear_to_srgb, to_uint8
@@ -35,7 +35,7 @@ from fab.surface.shadow import correct_shadow
 from fab.surface.mean_view import OcclusionPlan
 
 __all__ = ["SurfaceOptions", "SurfaceResult", "PlacedSurface", "place_surface", "compute_surface_layers",
-           "correct_layers", "CORRECTIONS", "TARGETS"]
+           "correct_layers", "choose_look", "CORRECTIONS", "TARGETS"]
 
 #: The colour corrections: on the appearance model (default), or the paper's.
 CORRECTIONS = ("look", "paper")
@@ -269,17 +269,48 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
         raise ValueError("absorption is on but no airlight parameters were given")
     if options.corrections == "paper":
         return _paper_corrections(alpha, albedo, geometry, options, plan, seconds)
-    if not (options.shadow_correction or options.absorption):
+    params, lit, targets = choose_look(alpha, albedo, geometry, options, seconds, notes)
+    if targets is None:
         return np.array(albedo, dtype=np.float32, copy=True)
+    return _print_colours(alpha, albedo, geometry, options, params, lit, seconds, caster, targets)
+
+
+def choose_look(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
+                seconds: dict | None = None, notes: dict | None = None
+                ) -> tuple[LookCorrection, LitFraction | None, LayerTargets | None]:
+    """The look corrections' decisions on projected layers, before any colour is printed: the
+    lit fraction of every layer and what each layer is aimed at.
+
+    Parameters
+    ----------
+    alpha, albedo, geometry, options, seconds, notes
+        As :func:`correct_layers` (``options.corrections`` must be ``"look"``).
+
+    Returns
+    -------
+    params : LookCorrection
+        The look correction's parameters (measured ones filled in).
+    lit : LitFraction or None
+        None without shadow correction (or with one layer).
+    targets : LayerTargets or None
+        None when neither shadows nor the medium are corrected: the albedo is printed as it is.
+    """
+    seconds = {} if seconds is None else seconds
+    if options.corrections != "look":
+        raise ValueError(f"choose_look makes the look corrections, not {options.corrections!r}")
+    if options.absorption and options.airlight is None:
+        raise ValueError("absorption is on but no airlight parameters were given")
+    params = options.look_parameters()
+    if not (options.shadow_correction or options.absorption):
+        return params, None, None
     lit = None
     if options.shadow_correction and alpha.shape[0] > 1:
         t0 = time.perf_counter()
         cone = geometry.theta_max_rad if options.light_cone_rad is None else options.light_cone_rad
         lit = lit_fraction(alpha, geometry.z_mm, geometry.pixel_pitch_mm, cone).with_fill(INTER_REFLECTION_FILL)
         seconds["lit fraction"] = time.perf_counter() - t0
-    params = options.look_parameters()
     if options.targets == "graded":
-        return _graded_corrections(alpha, albedo, geometry, options, params, lit, seconds, notes, caster)
+        return params, lit, _graded_targets(alpha, albedo, geometry, options, params, lit, seconds, notes)
     if options.targets != "uniform":
         raise ValueError(f"unknown targets {options.targets!r}: expected one of {', '.join(TARGETS)}")
     if options.measured:
@@ -294,8 +325,7 @@ def correct_layers(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
                              "tried": [asdict(c) for c in tried]}
     elif notes is not None:
         notes["look"] = {"shadow_level": params.shadow_level, "reference_layers": params.reference_layers}
-    return _print_colours(alpha, albedo, geometry, options, params, lit, seconds, caster,
-                          uniform_targets(params, geometry.z_mm, options.airlight))
+    return params, lit, uniform_targets(params, geometry.z_mm, options.airlight)
 
 
 def _print_colours(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
@@ -317,10 +347,10 @@ def _print_colours(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, op
     return out
 
 
-def _graded_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
-                        params: LookCorrection, lit, seconds: dict, notes: dict | None, caster) -> np.ndarray:
-    """The look corrections with depth-graded targets chosen by the judge (or fixed by
-    ``options.contrast`` and ``options.grading``)."""
+def _graded_targets(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,
+                    params: LookCorrection, lit, seconds: dict, notes: dict | None) -> LayerTargets:
+    """Depth-graded targets chosen by the judge (or fixed by ``options.contrast`` and
+    ``options.grading``)."""
     t0 = time.perf_counter()
     kappas = None if options.contrast is None else (float(options.contrast),)
     gradings = DEFAULT_GRADINGS if options.grading is None else (float(options.grading),)
@@ -338,7 +368,7 @@ def _graded_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometr
         notes["look"] = {"kappa": best.kappa, "grading": best.grading, "reference": best.reference,
                          "haze_mm": best.haze_mm, "layer_targets": targets.describe(), "judged": rounded(best),
                          "tried": [rounded(c) for c in tried]}
-    return _print_colours(alpha, albedo, geometry, options, params, lit, seconds, caster, targets)
+    return targets
 
 
 def _paper_corrections(alpha: np.ndarray, albedo: np.ndarray, geometry: Geometry, options: SurfaceOptions,

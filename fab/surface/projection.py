@@ -132,12 +132,16 @@ class LayerProjection:
         Time spent per stage.
     stats : dict
         Per-layer counts for the summary.
+    views : (L, H, W, 3) float32 or None
+        Mean-view only, when asked for: the mean visible view direction every layer's lines
+        were cast along (x along columns, y along rows, z towards the viewer).
     """
 
     alpha: np.ndarray
     albedo: np.ndarray
     seconds: dict = field(default_factory=dict)
     stats: dict = field(default_factory=dict)
+    views: np.ndarray | None = None
 
 
 class _Clock:
@@ -159,8 +163,9 @@ def _colour(mesh: ColoredMesh, hits: Hits, sel: np.ndarray) -> np.ndarray:
 
 def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: ProjectionOptions,
                       caster: SurfaceCaster | None = None, plan: OcclusionPlan | None = None,
-                      progress: Progress | None = None) -> LayerProjection:
-    """The paper's projection, layer by layer, front to back (see module docstring)."""
+                      progress: Progress | None = None, keep_views: bool = False) -> LayerProjection:
+    """The paper's projection, layer by layer, front to back (see module docstring);
+    ``keep_views`` also returns every layer's mean view directions (``LayerProjection.views``)."""
     caster = caster or SurfaceCaster(mesh)
     H, W, L = geometry.height_px, geometry.width_px, len(geometry.z_mm)
     clock = _Clock()
@@ -170,6 +175,7 @@ def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: Projection
     alpha = np.zeros((L, H, W), np.float32)
     albedo = np.zeros((L, H, W, 3), np.float32)
     occluder = np.zeros((H, W), np.float32)
+    views = np.zeros((L, H, W, 3), np.float32) if keep_views else None
     stats = {"kept_px": [], "filled_px": []}
     straight = np.array([0.0, 0.0, -1.0])
     inside = np.ones(H * W, bool)
@@ -180,7 +186,10 @@ def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: Projection
         t0 = clock.add("ray casting", t0)
     for k, z in enumerate(geometry.z_mm):
         t0 = time.perf_counter()
-        v = plan.mean_view(occluder).reshape(-1, 3)
+        v = plan.mean_view(occluder)
+        if views is not None:
+            views[k] = v
+        v = v.reshape(-1, 3)
         toward_viewer = np.stack([v[:, 0], v[:, 1], -v[:, 2]], axis=1).astype(np.float64)
         t0 = clock.add("view directions", t0)
         points = geometry.pixel_centres(z)
@@ -225,7 +234,7 @@ def project_mean_view(mesh: ColoredMesh, geometry: Geometry, options: Projection
         occluder = np.maximum(occluder, alpha[k])
         if progress:
             progress("mean-view", k + 1, L)
-    return LayerProjection(alpha, albedo, clock.seconds, stats)
+    return LayerProjection(alpha, albedo, clock.seconds, stats, views)
 
 
 def _depth_peel(mesh: ColoredMesh, geometry: Geometry, caster: SurfaceCaster) -> tuple[list[Hits], np.ndarray]:

@@ -9,15 +9,19 @@ Back faces met on the way are skipped (DESIGN 5, trap 1).
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
 
+from fab.cores import available_cores
 from fab.mesh import ColoredMesh
 
 __all__ = ["Hits", "SurfaceCaster"]
 
 _MISS = -1
+#: Fewest rays per thread when a cast is split over the cores.
+_RAYS_PER_THREAD = 100_000
 
 
 @dataclass
@@ -54,9 +58,13 @@ class SurfaceCaster:
     ----------
     mesh : ColoredMesh
         In the coordinates the rays will use (stack millimetres, for the pipeline).
+    threads : int or None
+        Threads one cast is split over (None: every core; 1 where the caller runs casts in
+        parallel itself). An attribute, so it can be changed between casts.
     """
 
-    def __init__(self, mesh: ColoredMesh):
+    def __init__(self, mesh: ColoredMesh, threads: int | None = None):
+        self.threads = threads
         from embreex import mesh_construction, rtcore_scene
 
         self.mesh = mesh
@@ -79,8 +87,17 @@ class SurfaceCaster:
         n = len(origins)
         if n == 0:
             return Hits.empty(0)
-        out = self._scene.run(np.ascontiguousarray(origins, np.float32),
-                              np.ascontiguousarray(directions, np.float32), output=1)
+        origins = np.ascontiguousarray(origins, np.float32)
+        directions = np.ascontiguousarray(directions, np.float32)
+        threads = min(self.threads or available_cores(), n // _RAYS_PER_THREAD)
+        if threads > 1:  # Embree releases the GIL: the rays in slices on every core
+            cuts = np.linspace(0, n, threads + 1).astype(int)
+            with ThreadPoolExecutor(max_workers=threads) as pool:
+                parts = list(pool.map(lambda ab: self._scene.run(origins[ab[0]:ab[1]], directions[ab[0]:ab[1]],
+                                                                 output=1), zip(cuts[:-1], cuts[1:])))
+            out = {key: np.concatenate([part[key] for part in parts]) for key in ("primID", "tfar", "u", "v")}
+        else:
+            out = self._scene.run(origins, directions, output=1)
         face = out["primID"].astype(np.int64)
         t = np.where(face >= 0, out["tfar"].astype(np.float64), np.nan)
         bary = np.stack([out["u"], out["v"]], axis=1).astype(np.float32)

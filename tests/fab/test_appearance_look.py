@@ -134,3 +134,23 @@ def test_a_brown_that_does_not_fit_stays_brown_not_red():
     h_brown = lab(np.array([0.45, 0.2, 0.08]))
     assert hue_difference_deg(lab(clipped), h_brown) > 4.0
     assert hue_difference_deg(lab(mapped.astype(np.float64)), h_brown) < 2.0
+
+
+def test_large_layers_are_area_averaged_in_bands_as_whole():
+    """A layer past the banding threshold gives the look grid of the whole-layer average."""
+    import fab.appearance.stack_look as stack_look
+
+    rng = np.random.default_rng(5)
+    images = [rng.integers(0, 256, (1100, 700, 4), dtype=np.uint8) for _ in range(2)]
+    images[0][..., 3] = np.where(images[0][..., 3] > 100, 255, 0)
+    images[1][:600, :, 3] = 0
+    whole = stack_look.look_layers(images, 0.05, 256)
+    saved = stack_look._BANDED_PX
+    try:
+        stack_look._BANDED_PX = 0
+        banded = stack_look.look_layers(images, 0.05, 256, size_px=(1100, 700))
+    finally:
+        stack_look._BANDED_PX = saved
+    assert banded.shape == whole.shape == (256, 163)
+    np.testing.assert_allclose(banded.alpha, whole.alpha, atol=1e-6)
+    np.testing.assert_allclose(banded.colour, whole.colour, atol=1e-5)

@@ -319,3 +319,58 @@ def test_a_stack_too_big_for_its_disk_is_refused_before_any_work(tmp_path, spot_
         said = float(err.split("needs up to ")[1].split(" MB")[0])
         assert said == pytest.approx(4 * 9 * h * w / 1e6, rel=0.02)
     monkeypatch.setattr(shutil, "disk_usage", real)
+
+
+@pytest.mark.parametrize("value", ["0", "-2", "1.5", "two", "", "257", "²"])
+def test_jobs_that_is_not_a_positive_whole_number_is_refused_in_one_line(tmp_path, spot_path, capsys, value):
+    out = tmp_path / "out"
+    _refused_in_one_line(capsys, ["compute", str(spot_path), "--out", str(out), f"--jobs={value}",
+                                  "--resolution", "32", "--quiet"], out, "--jobs")
+
+
+def test_jobs_is_a_mesh_option(tmp_path, capsys):
+    from testdata import ROOT
+
+    out = tmp_path / "out"
+    _refused_in_one_line(capsys, ["compute", str(ROOT / "examples" / "emri" / "emri_small.dcm"),
+                                  "--out", str(out), "--jobs", "2", "--quiet"], out, "--jobs")
+
+
+def test_a_print_grid_finer_than_the_working_grid_is_made_in_bands(tmp_path, spot_path, capsys):
+    """Past 1024 px the layers are written band by band: the folder reads back, the tiling is
+    recorded, the coverage counted in bands is the coverage of the PNGs written."""
+    out = tmp_path / "big"
+    assert main(["compute", str(spot_path), "--out", str(out), "--layers", "3", "--resolution", "1100",
+                 "--view", "+x", "--jobs", "2", "--quiet"]) == 0
+    stack = read_stack(out)
+    assert stack.n_layers == 3 and stack.width_px == 1100 and stack.height_px == 1100
+    data = json.loads((out / "stack.json").read_text())
+    assert data["steps"]["tiling"]["factor"] == 2 and data["steps"]["tiling"]["jobs"] == 2
+    assert data["steps"]["tiling"]["working_grid_px"] == [550, 550]
+    assert data["coverage_px"] == [int((im[..., 3] > 0).sum()) for im in stack.images]
+    assert min(data["coverage_px"]) > 1000
+    assert not [p for p in tmp_path.iterdir() if p.name != "big"]  # no temporary folder left
+
+
+def test_a_failing_band_leaves_nothing_behind(tmp_path, spot_path, monkeypatch):
+    """An error in the middle of the fine pass: no stack folder, no temporary folder, and an
+    existing stack at --out untouched."""
+    import fab.surface.tiled as tiled
+
+    out = tmp_path / "big"
+    out.mkdir()
+    (out / "stack.json").write_text("{}")
+    calls = []
+
+    def failing(plan, caster, r0, r1):
+        calls.append(r0)
+        if len(calls) == 3:
+            raise RuntimeError("band failed")
+        return real(plan, caster, r0, r1)
+
+    real = tiled.render_band
+    monkeypatch.setattr(tiled, "render_band", failing)
+    with pytest.raises(RuntimeError, match="band failed"):
+        main(["compute", str(spot_path), "--out", str(out), "--layers", "2", "--resolution", "1100",
+              "--quiet", "--no-shadow-correction", "--no-absorption"])
+    assert (out / "stack.json").read_text() == "{}" and sorted(p.name for p in tmp_path.iterdir()) == ["big"]

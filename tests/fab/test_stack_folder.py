@@ -236,3 +236,51 @@ def test_layers_in_any_order_and_unknown_fields_are_still_read(tmp_path):
     for a, b in zip(original.images, back.images):
         np.testing.assert_array_equal(a, b)
     assert back.extra["note"] == "kept"
+
+
+def test_lazy_layers_decode_on_use_and_name_a_damaged_layer(tmp_path):
+    s = _stack(layers=4)
+    write_stack(s, tmp_path / "st")
+    lazy = read_stack(tmp_path / "st", lazy=True)
+    assert (lazy.n_layers, lazy.height_px, lazy.width_px) == (4, 12, 16)
+    for a, b in zip(s.images, lazy.images):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(lazy.images[-1], s.images[3])
+    assert len(lazy.images[1:3]) == 2
+    # a layer whose header is fine but whose data is damaged is named when it is used
+    path = tmp_path / "st" / "layer_02.png"
+    data = bytearray(path.read_bytes())
+    data[60:80] = b"\0" * 20
+    path.write_bytes(bytes(data))
+    lazy = read_stack(tmp_path / "st", lazy=True)
+    np.testing.assert_array_equal(lazy.images[1], s.images[1])
+    with pytest.raises(StackFormatError, match="layer_02.png"):
+        lazy.images[2]
+    # a header that disagrees with the manifest is refused when the folder is read
+    from PIL import Image
+
+    Image.fromarray(np.zeros((5, 5, 4), np.uint8)).save(tmp_path / "st" / "layer_03.png")
+    with pytest.raises(StackFormatError, match="layer_03.png: 5x5 px"):
+        read_stack(tmp_path / "st", lazy=True)
+
+
+def test_streamed_stack_writes_a_folder_read_back_whole(tmp_path):
+    from fab.exchange.stack_folder import streamed_stack
+
+    s = _stack(layers=3, h=30, w=9)
+    with streamed_stack(tmp_path / "st", 3, 30, 9) as layers:
+        for r in range(0, 30, 7):
+            for k in range(3):
+                layers.write(k, s.images[k][r:r + 7])
+        meta = _stack(layers=3, h=30, w=9)
+        meta.images, meta.size_px = [], (30, 9)
+        layers.finish(meta)
+    back = read_stack(tmp_path / "st")
+    for a, b in zip(s.images, back.images):
+        np.testing.assert_array_equal(a, b)
+    assert back.steps == s.steps
+    # not finished: nothing is left behind
+    with pytest.raises(ValueError, match="not finished"):
+        with streamed_stack(tmp_path / "other", 3, 30, 9) as layers:
+            layers.write(0, s.images[0][:5])
+    assert sorted(os.listdir(tmp_path)) == ["st"]
