@@ -211,7 +211,10 @@ def main(argv=None) -> int:
              f"{args.repeat} times, min and median reported (the test suite may have run alongside now and then, so medians can be noisy).", "",
              "## Machine", *machine(), "", "## Command", "```", " ".join([sys.executable, *sys.argv]),
              "```", "", f"{args.resolution} px on the long side, {L} layers, tile {args.tile}. Per-layer columns "
-             f"divide by layers and by pixels / 1024^2.", ""]
+             f"divide by layers and by pixels / 1024^2.", "",
+             "Print resolution (whole `compute` processes, time and peak memory against pixels per layer, "
+             "the ALPS stack and a 300 mm tile): `docs/benchmarks_print_scale.md` "
+             "(`benchmarks/bench_print_scale.py`).", ""]
     summary, spot = [], None
 
     def emit(section: list[str]) -> None:

@@ -35,9 +35,9 @@ from drivers.raster.halftone import blue_noise_levels
 from drivers.raster.separation import separate
 
 from .psd_resources import SpotChannel
-from .tiff import MM_PER_INCH, encode_print_tiff
+from .tiff import MM_PER_INCH, encode_print_tiff, encode_print_tiff_bands
 
-__all__ = ["FlatbedLayer", "plan_flatbed_layer", "tile_dots", "print_file", "escp2_planes",
+__all__ = ["FlatbedLayer", "plan_flatbed_layer", "tile_dots", "print_file", "print_file_in_bands", "escp2_planes",
            "ESCP2_SEED"]
 
 #: Halftone seed per ink (layer k adds 1000 k), so the planes do not correlate.
@@ -81,6 +81,8 @@ class FlatbedLayer:
     rgb_layer: np.ndarray | None = None       # (h, w, 3) layer sRGB, for the CMYK separation
     layer_valid: np.ndarray | None = None     # (h, w) bool: layer pixels with ink
     pixel_pitch_mm: float = 0.0
+    window: sheet.RowWindow | None = None     # a band: which dot rows, from which layer rows
+    sheet_shape: tuple[int, int] | None = None  # the whole tile's dots (a band's are fewer)
 
     @property
     def shape(self) -> tuple[int, int]:
@@ -99,7 +101,8 @@ def _choke(white: np.ndarray, dots: int) -> np.ndarray:
 
 
 def plan_flatbed_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
-                       index: int, *, mirror: bool | None = None) -> FlatbedLayer:
+                       index: int, *, mirror: bool | None = None,
+                       rows: tuple[int, int] | None = None) -> FlatbedLayer:
     """Plan one layer for a flatbed printer.
 
     Parameters
@@ -116,37 +119,56 @@ def plan_flatbed_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, ti
         Layer index.
     mirror : bool, optional
         Override the profile's ``mirror``.
+    rows : (int, int), optional
+        Plan only the tile's dot rows ``rows[0]:rows[1]`` (a band, full width): the same dots
+        as those rows of the whole plan, from the layer rows they need. Default: the whole tile.
     """
     rgba = np.asarray(rgba)
     if rgba.ndim != 3 or rgba.shape[2] != 4 or rgba.dtype != np.uint8:
         raise ValueError(f"layer must be (H, W, 4) uint8, got {rgba.shape} {rgba.dtype}")
     dpi = int(printer.dpi)
-    shape = tile_dots(tile, dpi)
+    full = tile_dots(tile, dpi)
     mode = printer.white_mode
     mirror = bool(printer.mirror if mirror is None else mirror)
-    alpha = rgba[..., 3].astype(np.float32) / 255.0
-    coverage = sheet.resample_nearest(alpha, pixel_pitch_mm, shape, dpi, fill=0.0)
-    coverage = coverage.astype(np.float32)
+    band = (0, full[0]) if rows is None else (max(0, int(rows[0])), min(full[0], int(rows[1])))
+    choke = printer.choke_dots() if mode in ("under", "only") else 0
+    # the choke erodes the coverage of the dot rows around the band; the colour interpolates, and
+    # looks for the nearest inked pixel, a few layer rows around them
+    grown = (max(0, band[0] - choke), min(full[0], band[1] + choke))
+    per_dot = MM_PER_INCH / dpi / pixel_pitch_mm
+    halo = 3 + (int(round(per_dot)) if per_dot > 1.5 else 0)
+    r0, r1 = sheet.RowWindow.layer_rows_for(grown, pixel_pitch_mm, dpi, rgba.shape[0], halo)
+    part = rgba[r0:r1]
+    window = sheet.RowWindow(band, r0, rgba.shape[0])
+    shape = (band[1] - band[0], full[1])
+    alpha = part[..., 3].astype(np.float32) / 255.0
+    coverage_grown = sheet.resample_nearest(alpha, pixel_pitch_mm, full, dpi, fill=0.0,
+                                            window=sheet.RowWindow(grown, r0, rgba.shape[0]))
+    coverage_grown = coverage_grown.astype(np.float32)
+    inner = slice(band[0] - grown[0], band[1] - grown[0])
+    coverage = coverage_grown[inner]
     density = float(printer.white_density)
     if mode == "flood":
         white = np.full(shape, density, np.float32)
     elif mode == "none":
         white = np.zeros(shape, np.float32)
     else:
-        white = _choke(coverage * density, printer.choke_dots()).astype(np.float32)
+        white = _choke(coverage_grown * density, choke)
+        white = white[inner].astype(np.float32)
     rgb = np.ones(shape + (3,), np.float32)
     ink_mask = coverage > 0 if mode != "only" else np.zeros(shape, bool)
     valid = alpha > 0
     if ink_mask.any():
-        colour = sheet.resample_bilinear(rgba[..., :3].astype(np.float32) / 255.0,
-                                         pixel_pitch_mm, shape, dpi, valid=valid)
+        colour = sheet.resample_bilinear(part[..., :3].astype(np.float32) / 255.0,
+                                         pixel_pitch_mm, full, dpi, valid=valid, window=window)
         rgb = 1.0 - coverage[..., None] * (1.0 - np.clip(colour, 0.0, 1.0))
         rgb[~ink_mask] = 1.0
     if mirror:
         rgb, white, coverage, ink_mask = (a[:, ::-1].copy() for a in (rgb, white, coverage,
                                                                         ink_mask))
     return FlatbedLayer(index, dpi, rgb.astype(np.float32), white, coverage, ink_mask, mirror,
-                        rgba[..., :3].astype(np.float32) / 255.0, valid, float(pixel_pitch_mm))
+                        part[..., :3].astype(np.float32) / 255.0, valid, float(pixel_pitch_mm),
+                        window, full)
 
 
 def _cmyk(layer: FlatbedLayer, inks: tuple[str, ...], shape: tuple[int, int]) -> dict[str, np.ndarray]:
@@ -158,7 +180,8 @@ def _cmyk(layer: FlatbedLayer, inks: tuple[str, ...], shape: tuple[int, int]) ->
     cov = separate(layer.rgb_layer[valid], inks)
     stack = np.zeros(valid.shape + (len(inks),), np.float32)
     stack[valid] = np.stack([cov[i] for i in inks], axis=-1)
-    dots = sheet.resample_bilinear(stack, layer.pixel_pitch_mm, shape, layer.dpi, valid=valid)
+    dots = sheet.resample_bilinear(stack, layer.pixel_pitch_mm, layer.sheet_shape or shape, layer.dpi,
+                                   valid=valid, window=layer.window)
     if layer.mirror:
         dots = dots[:, ::-1]
     cover = np.where(layer.ink_mask, layer.coverage, 0.0)
@@ -166,22 +189,61 @@ def _cmyk(layer: FlatbedLayer, inks: tuple[str, ...], shape: tuple[int, int]) ->
             for k, ink in enumerate(inks)}
 
 
-def print_file(layer: FlatbedLayer, printer: Any, tile: Any) -> bytes:
-    """The hot-folder TIFF of a planned layer: colour (RGB or CMYK) plus the named white spot
-    channel (none when ``white.mode`` is ``none``), sized exactly to the tile."""
-    spots = []
-    if printer.white_mode != "none":
-        spots.append((SpotChannel(printer.white_channel_name,
-                                  tuple(printer.white_display_rgb)), layer.white))
+def _spot_channels(printer: Any) -> list[SpotChannel]:
+    if printer.white_mode == "none":
+        return []
+    return [SpotChannel(printer.white_channel_name, tuple(printer.white_display_rgb))]
+
+
+def _print_colour(layer: FlatbedLayer, printer: Any) -> np.ndarray:
+    """The print file's colour samples of a planned layer (or band): RGB, or CMYK amounts."""
     if printer.colour_model == "cmyk":
         inks = ("cyan", "magenta", "yellow", "black")
         amounts = _cmyk(layer, inks, layer.shape)
-        colour = np.stack([amounts[i] for i in inks], axis=-1)
-    else:
-        colour = layer.rgb
-    return encode_print_tiff(colour, spots, size_mm=(tile.width_mm, tile.height_mm),
+        return np.stack([amounts[i] for i in inks], axis=-1)
+    return layer.rgb
+
+
+def print_file(layer: FlatbedLayer, printer: Any, tile: Any) -> bytes:
+    """The hot-folder TIFF of a planned layer: colour (RGB or CMYK) plus the named white spot
+    channel (none when ``white.mode`` is ``none``), sized exactly to the tile."""
+    channels = _spot_channels(printer)
+    return encode_print_tiff(_print_colour(layer, printer), [(ch, layer.white) for ch in channels],
+                             size_mm=(tile.width_mm, tile.height_mm),
                              colour_model=printer.colour_model, bits=printer.bits_per_sample,
                              compression=printer.compression, inverted=printer.white_inverted)
+
+
+#: Dot rows planned at once when a print file is made band by band.
+PLAN_BAND_ROWS = 512
+
+
+def print_file_in_bands(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any, index: int,
+                        band_rows: int = PLAN_BAND_ROWS) -> tuple[bytes, float]:
+    """:func:`print_file` of :func:`plan_flatbed_layer`, planned and encoded ``band_rows`` dot
+    rows at a time (the same bytes; memory holds a band, not the tile).
+
+    Returns
+    -------
+    data : bytes
+        The TIFF file.
+    coverage : float
+        Mean coverage over the tile's dots.
+    """
+    full = tile_dots(tile, int(printer.dpi))
+    channels = _spot_channels(printer)
+    total = [0.0]
+
+    def bands():
+        for r in range(0, full[0], band_rows):
+            layer = plan_flatbed_layer(rgba, pixel_pitch_mm, printer, tile, index, rows=(r, r + band_rows))
+            total[0] += float(layer.coverage.sum(dtype=np.float64))
+            yield _print_colour(layer, printer), [layer.white for _ in channels]
+
+    data = encode_print_tiff_bands(bands(), full, channels, size_mm=(tile.width_mm, tile.height_mm),
+                                   colour_model=printer.colour_model, bits=printer.bits_per_sample,
+                                   compression=printer.compression, inverted=printer.white_inverted)
+    return data, total[0] / (full[0] * full[1])
 
 
 def escp2_planes(layer: FlatbedLayer, inks: tuple[str, ...], bits: int) -> dict[str, np.ndarray]:

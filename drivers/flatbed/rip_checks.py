@@ -17,13 +17,14 @@ Public objects: :func:`inspect_print_file`, :func:`make_validator`, :func:`previ
 from __future__ import annotations
 
 from pathlib import Path
+from dataclasses import replace
 from typing import Any
 
 import numpy as np
 
-from .tiff import PrintTiff, read_print_tiff
+from .tiff import PrintTiff, PrintTiffReader, read_print_tiff
 
-__all__ = ["inspect_print_file", "make_validator", "preview_image", "printed_layer_from_tiff",
+__all__ = ["inspect_print_file", "inspect_and_preview", "make_validator", "preview_image", "printed_layer_from_tiff",
            "PREVIEW_MAX", "DPI_TOLERANCE", "SIZE_TOLERANCE_MM"]
 
 PREVIEW_MAX = 1024
@@ -70,6 +71,34 @@ def inspect_print_file(path_or_bytes, printer: Any, tile: Any, ticket: Any = Non
         tif = read_print_tiff(path_or_bytes, inverted=printer.white_inverted)
     except ValueError as exc:
         return [f"truncated or unreadable: {exc}"], None
+    return _problems(tif, printer, tile, ticket), tif
+
+
+def inspect_and_preview(path_or_bytes, printer: Any, tile: Any, ticket: Any = None,
+                        max_side: int = PREVIEW_MAX) -> tuple[list[str], np.ndarray | None]:
+    """:func:`inspect_print_file` and :func:`preview_image` of its file, read strip by strip
+    (a large tile's file is never whole in memory): (problems, preview or None)."""
+    white = None if printer.white_mode == "none" else printer.white_channel_name
+    try:
+        with PrintTiffReader(path_or_bytes, inverted=printer.white_inverted) as reader:
+            step = max(1, int(np.ceil(max(reader.shape) / max_side)))
+            rows = []
+            for r0, band in reader.bands():
+                take = np.arange((-r0) % step, band.shape[0], step)
+                if take.size:
+                    part = replace(band, colour=band.colour[take][:, ::step],
+                                   spots={k: v[take][:, ::step] for k, v in band.spots.items()})
+                    rows.append(np.concatenate([_print_rgb(part), _opaque(part, white)[..., None]], axis=2))
+    except ValueError as exc:
+        return [f"truncated or unreadable: {exc}"], None
+    rgba = np.concatenate(rows)
+    if printer.mirror:
+        rgba = rgba[:, ::-1]
+    return _problems(reader.header, printer, tile, ticket), np.rint(np.clip(rgba, 0, 1) * 255).astype(np.uint8)
+
+
+def _problems(tif: PrintTiff, printer: Any, tile: Any, ticket: Any) -> list[str]:
+    """What a RIP configured for ``printer`` and ``tile`` finds wrong with a file's facts."""
     problems = []
     if tif.colour_model != printer.colour_model:
         problems.append(f"colour model {tif.colour_model}, the queue expects "
@@ -92,7 +121,7 @@ def inspect_print_file(path_or_bytes, printer: Any, tile: Any, ticket: Any = Non
         problems.append(f"spot channels {tif.channel_names}, the queue maps "
                         f"{want or 'none'} (a channel it does not map prints as black or is "
                         f"dropped)")
-    return problems, tif
+    return problems
 
 
 def make_validator(printer: Any, tile: Any):
@@ -100,12 +129,8 @@ def make_validator(printer: Any, tile: Any):
     ``(path, ticket) -> Inspection(problems, preview)``."""
     from drivers.hotfolder.simulator import Inspection
 
-    white = None if printer.white_mode == "none" else printer.white_channel_name
-
     def validate(path: Path, ticket=None):
-        problems, tif = inspect_print_file(Path(path), printer, tile, ticket)
-        preview = None if tif is None else preview_image(tif, white, mirrored=printer.mirror)
-        return Inspection(problems, preview)
+        return Inspection(*inspect_and_preview(Path(path), printer, tile, ticket))
 
     return validate
 
@@ -115,17 +140,29 @@ def printed_layer_from_tiff(data: bytes, printer: Any, shape: tuple[int, int]) -
 
     Colour is un-premultiplied (the file holds ink amount x coverage), alpha is the white ink (or
     the colour ink's amount without white), both area-averaged
-    (:func:`drivers.jobs.dryrun.resample_printed`).
+    (:func:`drivers.jobs.dryrun.resample_printed`); the file is read strip by strip, each
+    averaged onto the grid as it comes.
     """
-    from drivers.jobs.dryrun import resample_printed
+    from drivers.jobs.dryrun import resample_premultiplied
+    from fab.area_resample import area_resample, area_weights
+    from fab.colour import srgb_to_linear
 
-    tif = read_print_tiff(data, inverted=printer.white_inverted)
     white = None if printer.white_mode == "none" else printer.white_channel_name
-    rgb, cover = _print_rgb(tif), _opaque(tif, white)
-    ink = np.clip(1.0 - rgb.min(axis=2), 0.0, 1.0)
     density = max(float(printer.white_density), 1e-6) if white else 1.0
-    amount = np.maximum(np.clip(cover / density, 0.0, 1.0), ink)[..., None]
-    colour = np.where(amount > 0, 1.0 - (1.0 - rgb) / np.maximum(amount, 1e-6), 1.0)
-    if printer.mirror:
-        colour, cover = colour[:, ::-1], cover[:, ::-1]
-    return resample_printed(np.clip(colour, 0.0, 1.0), cover, shape)
+    h, w = (int(v) for v in shape)
+    with PrintTiffReader(data, inverted=printer.white_inverted) as reader:
+        wy = area_weights(reader.shape[0], h).tocsc()
+        premul = np.zeros((h, w * 4), np.float32)
+        for r0, band in reader.bands():
+            rgb, cover = _print_rgb(band), _opaque(band, white)
+            ink = np.clip(1.0 - rgb.min(axis=2), 0.0, 1.0)
+            amount = np.maximum(np.clip(cover / density, 0.0, 1.0), ink)[..., None]
+            colour = np.where(amount > 0, 1.0 - (1.0 - rgb) / np.maximum(amount, 1e-6), 1.0)
+            if printer.mirror:
+                colour, cover = colour[:, ::-1], cover[:, ::-1]
+            cover = np.clip(cover, 0.0, 1.0).astype(np.float32)
+            lin = srgb_to_linear(np.clip(colour, 0.0, 1.0).astype(np.float32))
+            part = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
+            part = area_resample(part, w, 1).reshape(part.shape[0], -1)
+            premul += np.asarray(wy[:, r0:r0 + part.shape[0]] @ part, np.float32)
+    return resample_premultiplied(premul.reshape(h, w, 4))

@@ -246,15 +246,18 @@ class HotFolderTileDriver(_FlatbedBase):
     # ------------------------------------------------------------------ one tile
     def prepare(self, index: int) -> PreparedTile:
         """Plan layer ``index`` and encode its TIFF."""
-        from .plan import print_file
+        from .plan import print_file_in_bands, tile_dots
 
-        plan = self._plan(index)
-        data = print_file(plan, self.printer, self.tile)
-        cov = float(plan.coverage.mean())
+        if not 0 <= index < self.n_tiles:
+            raise ValueError(f"no tile {index}: the stack has {self.n_tiles} layers")
+        # planned and encoded in bands of dot rows: a large tile's sheet is never whole in memory
+        data, cov = print_file_in_bands(self.stack.images[index], self.stack.pixel_pitch_mm, self.printer,
+                                        self.tile, index)
+        shape = tile_dots(self.tile, int(self.printer.dpi))
         spot = ("" if self.printer.white_mode == "none"
                 else f" + '{self.printer.white_channel_name}'")
         text = (f"layer {index} on {self.tile.id}: one job ({pass_label(self.printer)}), "
-                f"{plan.shape[1]} x {plan.shape[0]} px at {self.printer.dpi} dpi, "
+                f"{shape[1]} x {shape[0]} px at {self.printer.dpi} dpi, "
                 f"{self.printer.bits_per_sample}-bit {self.printer.colour_model.upper()}{spot}, "
                 f"{len(data) / 1e6:.2f} MB, coverage {100 * cov:.1f}%")
         return PreparedTile(index, data, self.inks(index), text, self.estimate_seconds(index))

@@ -22,7 +22,7 @@ from fab.evaluate import composite_stack
 from fab.exchange.atomic import atomic_write_bytes
 from fab.preview import PAD, checkerboard, contact_sheet, over_background
 
-__all__ = ["printed_layer_rgba", "resample_printed", "write_dry_run_pictures",
+__all__ = ["printed_layer_rgba", "resample_printed", "resample_premultiplied", "write_dry_run_pictures",
            "default_dry_run_views", "THUMB_MAX", "TILE_THUMB_MAX"]
 
 #: Larger side of an assembled view's thumbnail on the sheet, and of a tile's, pixels.
@@ -89,7 +89,13 @@ def resample_printed(rgb: np.ndarray, coverage: np.ndarray, shape: tuple[int, in
     cover = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
     lin = srgb_to_linear(np.asarray(rgb, dtype=np.float32))
     premul = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
-    premul = area_resize(premul, h, w)
+    return resample_premultiplied(area_resize(premul, h, w))
+
+
+def resample_premultiplied(premul: np.ndarray) -> np.ndarray:
+    """(H, W, 4) float32 layer from area-averaged premultiplied linear colour and coverage
+    (H, W, 4): sRGB of the un-premultiplied colour, 0 where the coverage is 0."""
+    h, w = premul.shape[:2]
     alpha = np.clip(premul[..., 3], 0.0, 1.0)
     alpha[alpha < 1e-9] = 0.0
     out = np.zeros((h, w, 4), np.float32)

@@ -32,7 +32,7 @@ from scipy import ndimage
 
 from drivers.alps.opcodes import PAPER, PAPER_MARGIN_DOTS, DotPitch, dot_pitch
 
-__all__ = ["SheetLayout", "page_dots", "layout_sheet", "resample_nearest", "resample_bilinear",
+__all__ = ["SheetLayout", "page_dots", "layout_sheet", "resample_nearest", "resample_bilinear", "RowWindow",
            "choke", "marks_plane", "place", "GAP_MM", "ARM_MM"]
 
 MM_PER_INCH = 25.4
@@ -115,32 +115,61 @@ def layout_sheet(width_mm: float, height_mm: float, dpi: int, paper: str,
     return SheetLayout(dpi, paper, rows, cols, th, tw, (rows - th) // 2, (cols - tw) // 2, mirror)
 
 
-def _centres(n_out: int, pitch_mm: float, dpi: int) -> np.ndarray:
-    """Dot centres in layer-pixel units (pixel k spans [k, k + 1)), along one axis."""
-    return (np.arange(n_out) + 0.5) * (MM_PER_INCH / dpi) / pitch_mm
+def _centres(n_out: int, pitch_mm: float, dpi: int, start: int = 0) -> np.ndarray:
+    """Dot centres in layer-pixel units (pixel k spans [k, k + 1)), along one axis, for dots
+    ``start .. start + n_out - 1``."""
+    return (np.arange(start, start + n_out) + 0.5) * (MM_PER_INCH / dpi) / pitch_mm
+
+
+@dataclass(frozen=True)
+class RowWindow:
+    """Part of a resampling: sheet dot rows ``rows[0]:rows[1]`` made from layer rows that start
+    at ``src_row0`` (the array given holds layer rows ``src_row0 ..``) of a layer of
+    ``src_rows`` rows in all. Band-by-band planning uses it so that a band's dots are those of
+    the whole sheet."""
+
+    rows: tuple[int, int]
+    src_row0: int
+    src_rows: int
+
+    @classmethod
+    def layer_rows_for(cls, rows: tuple[int, int], pitch_mm: float, dpi: Dpi, src_rows: int,
+                       halo: int) -> tuple[int, int]:
+        """The layer rows ``(r0, r1)`` that dot rows ``rows`` need, with ``halo`` more each side."""
+        row_dpi = _pitch(dpi)[0]
+        lo = _centres(1, pitch_mm, row_dpi, rows[0])[0]
+        hi = _centres(1, pitch_mm, row_dpi, max(rows[1] - 1, rows[0]))[0]
+        return max(0, int(np.floor(lo)) - halo), min(src_rows, int(np.ceil(hi)) + 1 + halo)
+
+
+def _row_window(window: RowWindow | None, n_rows: int, values_rows: int) -> RowWindow:
+    return window or RowWindow((0, n_rows), 0, values_rows)
 
 
 def resample_nearest(values: np.ndarray, pitch_mm: float, shape: tuple[int, int],
-                     dpi: Dpi, fill=0) -> np.ndarray:
+                     dpi: Dpi, fill=0, window: RowWindow | None = None) -> np.ndarray:
     """Nearest-neighbour resampling of a (h, w, ...) layer array to ``shape`` dots.
 
     The tile's corner is the layer's pixel (0, 0) corner; dots past the image get ``fill``.
-    ``dpi``: square dots, or (row_dpi, col_dpi).
+    ``dpi``: square dots, or (row_dpi, col_dpi). With ``window`` only those dot rows are made,
+    from the layer rows ``values`` holds (:class:`RowWindow`).
     """
     values = np.asarray(values)
+    win = _row_window(window, shape[0], values.shape[0])
     row_dpi, col_dpi = _pitch(dpi)
-    ri = np.floor(_centres(shape[0], pitch_mm, row_dpi)).astype(np.int64)
+    ri = np.floor(_centres(win.rows[1] - win.rows[0], pitch_mm, row_dpi, win.rows[0])).astype(np.int64)
     ci = np.floor(_centres(shape[1], pitch_mm, col_dpi)).astype(np.int64)
-    out = np.take(np.take(values, np.minimum(ri, values.shape[0] - 1), axis=0),
-                  np.minimum(ci, values.shape[1] - 1), axis=1)
-    out[ri >= values.shape[0]] = fill
+    local = np.clip(np.minimum(ri, win.src_rows - 1) - win.src_row0, 0, values.shape[0] - 1)
+    out = np.take(np.take(values, local, axis=0), np.minimum(ci, values.shape[1] - 1), axis=1)
+    out[ri >= win.src_rows] = fill
     out[:, ci >= values.shape[1]] = fill
     return out
 
 
 def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int], dpi: Dpi,
                       valid: np.ndarray | None = None,
-                      channels_first: bool = False) -> np.ndarray | list[np.ndarray]:
+                      channels_first: bool = False,
+                      window: RowWindow | None = None) -> np.ndarray | list[np.ndarray]:
     """Bilinear resampling of (h, w, C) float channels (colour or ink coverage) to dots.
 
     Pixels where ``valid`` is False (no ink: their colour means nothing) first take the value of
@@ -148,14 +177,19 @@ def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int
     layer pixels the layer is box-filtered first (area average), along each axis by its own
     pitch. ``dpi``: square dots, or (row_dpi, col_dpi). Returns (rows, cols, C) float32, or
     with ``channels_first`` a list of C (rows, cols) float32 planes (each channel resampled on
-    its own: the same values, contiguous, faster to use one channel at a time).
+    its own: the same values, contiguous, faster to use one channel at a time). With ``window``
+    only those dot rows are made, from the layer rows ``values`` holds (:class:`RowWindow`: it
+    must hold the rows the dots interpolate, and a margin for the nearest valid pixel and the
+    box filter).
     """
     v = np.asarray(values, dtype=np.float32)
+    win = _row_window(window, shape[0], v.shape[0])
+    out_shape = (win.rows[1] - win.rows[0], shape[1])
     if valid is not None and not valid.all():
         if not valid.any():
             if channels_first:
-                return [np.zeros(tuple(shape), np.float32) for _ in range(v.shape[2])]
-            return np.zeros(tuple(shape) + v.shape[2:], np.float32)
+                return [np.zeros(out_shape, np.float32) for _ in range(v.shape[2])]
+            return np.zeros(out_shape + v.shape[2:], np.float32)
         idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
         v = v[idx[0], idx[1]]
     pitches = _pitch(dpi)
@@ -164,10 +198,12 @@ def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int
         size = tuple(int(round(r)) if r > 1.5 else 1 for r in ratios) + (1,) * (v.ndim - 2)
         v = ndimage.uniform_filter(v, size=size, mode="nearest")
     weights = []
-    for axis, n in ((0, shape[0]), (1, shape[1])):
-        u = np.clip(_centres(n, pitch_mm, pitches[axis]) - 0.5, 0, v.shape[axis] - 1)
+    for axis, n, start, total, offset in ((0, out_shape[0], win.rows[0], win.src_rows, win.src_row0),
+                                          (1, shape[1], 0, v.shape[1], 0)):
+        u = np.clip(_centres(n, pitch_mm, pitches[axis], start) - 0.5, 0, total - 1)
         i0 = np.floor(u).astype(np.int64)
-        weights.append((i0, np.minimum(i0 + 1, v.shape[axis] - 1), (u - i0).astype(np.float32)))
+        i1 = np.minimum(i0 + 1, total - 1)
+        weights.append((i0 - offset, i1 - offset, (u - i0).astype(np.float32)))
     if channels_first:
         return [_bilinear(np.ascontiguousarray(v[..., c]), weights) for c in range(v.shape[2])]
     return _bilinear(v, weights)

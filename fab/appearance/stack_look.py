@@ -10,6 +10,7 @@ covers, as the eye at that distance sees it.
 from __future__ import annotations
 
 import math
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import numpy as np
@@ -17,6 +18,7 @@ import numpy as np
 from fab.absorption import AirlightModel
 from fab.area_resample import area_resample, area_resize, area_weights
 from fab.colour import from_uint8, linear_to_srgb, srgb8_to_linear
+from fab.cores import available_cores
 
 __all__ = ["LookLayers", "look_layers", "tile_airlight", "tile_light_cone_rad", "printed_rgba"]
 
@@ -101,14 +103,15 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None,
     L = len(images)
     colour = np.zeros((L, h, w, 3), np.float32)
     alpha = np.zeros((L, h, w), np.float32)
-    for k in range(L):
+
+    def decode(k: int) -> None:
         image = images[k]
         if (h, w) != (H, W) and H * W > _BANDED_PX:
             premult, a = _premultiplied_banded(image, h, w)
         else:
             a = from_uint8(image[..., 3])
             if not a.any():
-                continue
+                return
             premult = srgb8_to_linear(image[..., :3]) * a[..., None]
             if (h, w) != (H, W):
                 premult = area_resize(premult, h, w)
@@ -117,6 +120,13 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None,
         alpha[k] = a
         np.divide(premult, np.maximum(a, 1e-12)[..., None], out=colour[k])
         colour[k][a <= 0] = 0.0
+
+    if H * W > _BANDED_PX:  # large layers: decoded on every core (zlib and NumPy release the GIL)
+        with ThreadPoolExecutor(max_workers=available_cores()) as pool:
+            list(pool.map(decode, range(L)))
+    else:
+        for k in range(L):
+            decode(k)
     np.clip(colour, 0.0, 1.0, out=colour)
     return LookLayers(colour, alpha, float(pitch_mm) * W / w, W / w)
 

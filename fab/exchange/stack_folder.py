@@ -196,7 +196,7 @@ def _read_layer(folder: Path, entry: LayerEntry, width: int, height: int) -> np.
                                f"{width}x{height}")
     try:
         with held_library_output(("PIL",)), Image.open(image_path) as im:
-            rgba = np.asarray(im.convert("RGBA"))
+            rgba = np.asarray(im if im.mode == "RGBA" else im.convert("RGBA"))  # no copy when RGBA
     except Exception as exc:  # PIL: OSError, SyntaxError, zlib/struct errors, bomb errors
         raise StackFormatError(f"{image_path}: cannot decode layer {entry.index} "
                                f"({describe(exc)})") from None

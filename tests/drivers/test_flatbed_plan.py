@@ -136,3 +136,85 @@ def test_escp2_dots_average_to_the_ink_amount(tmp_path, tile):
     amounts = _cmyk(plan, ("cyan", "magenta", "yellow", "black"), plan.shape)
     for ink in ("cyan", "magenta", "yellow"):
         assert planes[ink].mean() / 3 == pytest.approx(amounts[ink].mean(), abs=0.01)
+
+
+@pytest.mark.parametrize("kw, pixels", [
+    ({"choke": 0.5}, 40),                              # layer pixels larger than dots, a choke
+    ({"mode": "only", "choke": 0.3}, 40),
+    ({"choke": 0.2, "mirror": True}, 40),
+    ({"model": "cmyk"}, 500),                          # dots larger than layer pixels: box filter
+    ({"mode": "flood"}, 283),                          # one dot per layer pixel
+])
+def test_a_plan_made_in_bands_of_rows_is_the_whole_plan(tmp_path, tile, kw, pixels):
+    """Band-by-band planning (bounded memory for large tiles) gives the whole plan's dots."""
+    from drivers.flatbed.plan import _cmyk
+
+    p = printer(tmp_path, **kw)
+    rgba = layer(pixels, pixels, seed=3)
+    pitch = tile.width_mm / pixels
+    whole = plan_flatbed_layer(rgba, pitch, p, tile, 0)
+    rows = whole.shape[0]
+    inks = ("cyan", "magenta", "yellow", "black")
+    whole_ink = _cmyk(whole, inks, whole.shape)
+    for step in (1, 7, 50):
+        parts = [plan_flatbed_layer(rgba, pitch, p, tile, 0, rows=(r, r + step)) for r in range(0, rows, step)]
+        for name in ("rgb", "white", "coverage", "ink_mask"):
+            np.testing.assert_array_equal(np.concatenate([getattr(b, name) for b in parts]),
+                                          getattr(whole, name), err_msg=f"{name}, bands of {step}")
+        banded_ink = [_cmyk(b, inks, b.shape) for b in parts]
+        for ink in inks:
+            np.testing.assert_array_equal(np.concatenate([b[ink] for b in banded_ink]), whole_ink[ink])
+
+
+@pytest.mark.parametrize("kw", [{"choke": 0.5}, {"model": "cmyk", "bits": 8}, {"mode": "none"}])
+def test_the_print_file_made_in_bands_is_the_whole_one_byte_for_byte(tmp_path, tile, kw):
+    from drivers.flatbed.plan import print_file_in_bands
+    from drivers.flatbed.tiff import STRIP_ROWS, read_print_tiff
+
+    p = printer(tmp_path, **kw)
+    rgba = layer(40, 40, seed=4)
+    pitch = tile.width_mm / 40
+    whole = print_file(plan_flatbed_layer(rgba, pitch, p, tile, 0), p, tile)
+    for band in (STRIP_ROWS, 100, 7):
+        data, coverage = print_file_in_bands(rgba, pitch, p, tile, 0, band_rows=band)
+        assert data == whole, band
+    back = read_print_tiff(data)
+    assert back.compression == 8 and back.shape == tile_dots(tile, p.dpi)
+    assert coverage == pytest.approx(float(plan_flatbed_layer(rgba, pitch, p, tile, 0).coverage.mean()), abs=1e-6)
+    import io
+    import tifffile
+
+    with tifffile.TiffFile(io.BytesIO(data)) as tf:   # compressed strips of STRIP_ROWS rows, as RIPs read
+        page = tf.pages.first
+        assert page.rowsperstrip == STRIP_ROWS and len(page.dataoffsets) == -(-page.shape[0] // STRIP_ROWS)
+
+
+@pytest.mark.parametrize("kw", [{"choke": 0.3}, {"model": "cmyk", "mirror": True}])
+def test_the_rip_reads_a_print_file_strip_by_strip_as_whole(tmp_path, tile, kw):
+    """The simulated RIP's preview and the dry run's printed layer, read strip by strip, are
+    those of the file read whole."""
+    from drivers.flatbed.rip_checks import _opaque, _print_rgb, inspect_and_preview, preview_image
+    from drivers.flatbed.tiff import read_print_tiff
+    from drivers.jobs.dryrun import resample_printed
+
+    p = printer(tmp_path, **kw)
+    rgba = layer(40, 40, seed=6)
+    data = print_file(plan_flatbed_layer(rgba, tile.width_mm / 40, p, tile, 0), p, tile)
+    problems, preview = inspect_and_preview(data, p, tile, max_side=50)
+    whole_problems, tif = inspect_print_file(data, p, tile)
+    assert problems == whole_problems == []
+    np.testing.assert_array_equal(preview, preview_image(tif, p.white_channel_name, mirrored=p.mirror,
+                                                         max_side=50))
+    # the dry run's layer against the whole-file formula
+    tif = read_print_tiff(data, inverted=p.white_inverted)
+    rgb, cover = _print_rgb(tif), _opaque(tif, p.white_channel_name)
+    ink = np.clip(1.0 - rgb.min(axis=2), 0.0, 1.0)
+    amount = np.maximum(np.clip(cover / max(p.white_density, 1e-6), 0.0, 1.0), ink)[..., None]
+    colour = np.where(amount > 0, 1.0 - (1.0 - rgb) / np.maximum(amount, 1e-6), 1.0)
+    if p.mirror:
+        colour, cover = colour[:, ::-1], cover[:, ::-1]
+    want = resample_printed(np.clip(colour, 0.0, 1.0), cover, (33, 47))
+    np.testing.assert_allclose(printed_layer_from_tiff(data, p, (33, 47)), want, atol=2e-5)
+    # a truncated file is refused by the strip reader too
+    problems, preview = inspect_and_preview(data[: len(data) // 2], p, tile)
+    assert preview is None and problems and "truncated" in problems[0]
