@@ -1,7 +1,9 @@
 """Time and peak memory of ``multilayer compute`` as a whole process at print resolution.
 
 Each run is a fresh ``python -m commands compute`` child; its wall time is measured around it and
-its peak resident memory read from the kernel's accounting of that child (``os.wait4``). The
+its peak memory is the largest sum, sampled every 50 ms, of the proportional set size of the child
+and its band workers (``/proc/PID/smaps_rollup``), at least the child's own peak resident size
+(``os.wait4``). The
 banded pipeline (the default above 1024 px) is compared with the whole-layer one
 (``--whole-layers``, the path every stack took before), in the same run:
 
@@ -26,6 +28,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -44,6 +47,44 @@ def total_memory() -> int:
     return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
 
 
+def _tree(pid: int) -> list[int]:
+    """``pid`` and its descendants (from /proc)."""
+    children: dict[int, list[int]] = {}
+    for entry in os.listdir("/proc"):
+        if entry.isdigit():
+            try:
+                with open(f"/proc/{entry}/stat") as fh:
+                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
+            except (OSError, IndexError, ValueError):
+                continue
+            children.setdefault(ppid, []).append(int(entry))
+    out, todo = [], [pid]
+    while todo:
+        p = todo.pop()
+        out.append(p)
+        todo.extend(children.get(p, []))
+    return out
+
+
+def _pss_bytes(pid: int) -> int:
+    """Proportional set size of one process (shared pages split between their users)."""
+    try:
+        with open(f"/proc/{pid}/smaps_rollup") as fh:
+            for line in fh:
+                if line.startswith("Pss:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    return 0
+
+
+def _sample_memory(pid: int, stop: threading.Event, peak: list) -> None:
+    """Keep in ``peak[0]`` the largest sum of PSS over ``pid``'s process tree (the workers too)."""
+    while not stop.is_set():
+        peak[0] = max(peak[0], sum(_pss_bytes(p) for p in _tree(pid)))
+        stop.wait(0.05)
+
+
 def run_compute(args: list[str]) -> dict:
     """One ``compute`` child: wall seconds, peak RSS bytes, and its summary line."""
     work = Path(tempfile.mkdtemp(prefix="bench_scale_"))
@@ -54,8 +95,13 @@ def run_compute(args: list[str]) -> dict:
         with open(work / "stdout", "w+") as stdout, open(work / "stderr", "w+") as stderr:
             t0 = time.perf_counter()
             child = subprocess.Popen(cmd, cwd=ROOT, stdout=stdout, stderr=stderr)
-            _, status, usage = os.wait4(child.pid, 0)  # this child's own peak memory
+            stop, peak = threading.Event(), [0]
+            sampler = threading.Thread(target=_sample_memory, args=(child.pid, stop, peak), daemon=True)
+            sampler.start()
+            _, status, usage = os.wait4(child.pid, 0)  # the peak RSS of the largest process
             wall = time.perf_counter() - t0
+            stop.set()
+            sampler.join()
             child.returncode = os.waitstatus_to_exitcode(status)
             stdout.seek(0)
             stderr.seek(0)
@@ -65,7 +111,7 @@ def run_compute(args: list[str]) -> dict:
     if child.returncode != 0:
         raise RuntimeError(f"compute {' '.join(args)} failed ({child.returncode}): {stderr_text.strip()[-400:]}")
     seconds = next((line for line in stdout_text.splitlines() if line.startswith("seconds:")), "")
-    return {"wall_s": wall, "peak_bytes": usage.ru_maxrss * 1024, "seconds": seconds}
+    return {"wall_s": wall, "peak_bytes": max(peak[0], usage.ru_maxrss * 1024), "seconds": seconds}
 
 
 def row(label: str, layers: int, px: int, run: dict | None, note: str = "") -> str:

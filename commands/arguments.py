@@ -51,15 +51,15 @@ def surround_arg(text: str) -> float:
     return value
 
 
-#: Most threads ``--jobs`` takes (each holds a band of every layer in memory).
+#: Most workers ``--jobs`` takes (each holds a band of every layer in memory).
 JOBS_MAX = 256
 
 
 def jobs_arg(text: str) -> int:
-    """``"4"``: how many threads, a whole number from 1 to :data:`JOBS_MAX`; argparse type."""
+    """``"4"``: how many workers, a whole number from 1 to :data:`JOBS_MAX`; argparse type."""
     t = text.strip()
     value = int(t) if t.isascii() and t.isdigit() else 0
     if not 1 <= value <= JOBS_MAX:
-        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive whole number of threads, "
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a positive whole number of workers, "
                                          f"at most {JOBS_MAX}")
     return value

@@ -96,7 +96,8 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     p.add_argument("--bake", choices=["none", "ambient"], default="none",
                    help="bake lighting into the colour: 'ambient' multiplies by mesh ambient occlusion")
     p.add_argument("--jobs", type=jobs_arg, metavar="N",
-                   help="meshes: threads that make the print pixels at once (default: every core)")
+                   help="meshes above 1024 px: worker processes that make the print pixels at once "
+                        "(default: every core; 1: in this process)")
     p.add_argument("--whole-layers", action="store_true", dest="whole_layers",
                    help="meshes above 1024 px: compute every layer whole at print resolution instead of "
                         "deciding on a 1024 px working grid and making the print pixels in bands (the "

@@ -9,8 +9,9 @@ the long side, an integer ``factor`` coarser than the print grid (:func:`coarse_
   (:func:`fab.surface.pipeline.choose_look`).
 
 The print pixels are then made band by band (``band_rows`` full-width rows, every layer front
-to back; :func:`render_band`), each band on its own, so bands run in parallel on a thread pool
-(Embree and NumPy release the GIL) and memory is bounded by the bands in flight:
+to back; :func:`render_band`), each band on its own, so bands run in parallel in worker
+processes (``jobs``; threads waited on the GIL, :func:`_band_pool`) and memory is bounded by the
+bands in flight:
 
 1. the straight-on silhouette of the band (one ray per pixel);
 2. per layer, the coarse view directions interpolated bilinearly to the print pixels, and one
@@ -33,10 +34,15 @@ Public objects: :class:`Tiling`, :class:`CoarsePlan`, :func:`coarse_factor`, :fu
 from __future__ import annotations
 
 import math
+import os
+import pickle
+import tempfile
 import time
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+import warnings
+from concurrent.futures import BrokenExecutor, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Callable, Protocol
 
 import numpy as np
@@ -68,7 +74,7 @@ class Tiling:
     band_rows : int
         Print rows per band.
     jobs : int
-        Bands made at once (threads).
+        Bands made at once (worker processes; 1 makes them in this process).
     """
 
     working_px: int = 1024
@@ -357,29 +363,134 @@ def compute_surface_tiled(mesh_in_stack: ColoredMesh, geometry: Geometry, option
         raise ValueError(f"the tiled pipeline does not make {why}: use the whole-layer pipeline")
     if not 0 < geometry.theta_max_rad < math.pi / 2:
         raise ValueError(f"theta_max must be in (0, 90) degrees, got {math.degrees(geometry.theta_max_rad):.1f}")
-    caster = SurfaceCaster(mesh_in_stack)
-    factor = coarse_factor(geometry.height_px, geometry.width_px, tiling.working_px)
-    plan, seconds, notes = plan_coarse(mesh_in_stack, geometry, options, factor, caster, progress)
-    t0 = time.perf_counter()
-    caster.threads = 1  # the bands are the parallel work
-    H, L = geometry.height_px, len(geometry.z_mm)
-    bands = [(r, min(r + tiling.band_rows, H)) for r in range(0, H, tiling.band_rows)]
-    kept, filled = [0] * L, [0] * L
-    pending: deque = deque()
-    done = 0
-    with ThreadPoolExecutor(max_workers=tiling.jobs) as pool:
-        upcoming = iter(bands)
-        for r0, r1 in upcoming:
-            pending.append(pool.submit(render_band, plan, caster, r0, r1))
-            if len(pending) > tiling.jobs:
-                done = _drain(pending.popleft().result(), sink, kept, filled, done, len(bands), progress)
-        while pending:
-            done = _drain(pending.popleft().result(), sink, kept, filled, done, len(bands), progress)
+    # the band workers start first: they import while the working grid is decided
+    pool, kind = _band_pool(tiling.jobs)
+    try:
+        caster = SurfaceCaster(mesh_in_stack)
+        factor = coarse_factor(geometry.height_px, geometry.width_px, tiling.working_px)
+        plan, seconds, notes = plan_coarse(mesh_in_stack, geometry, options, factor, caster, progress)
+        t0 = time.perf_counter()
+        caster.threads = 1  # the bands are the parallel work
+        H, L = geometry.height_px, len(geometry.z_mm)
+        bands = [(r, min(r + tiling.band_rows, H)) for r in range(0, H, tiling.band_rows)]
+        kept, filled = [0] * L, [0] * L
+        pending: deque = deque()
+        done = 0
+        with tempfile.TemporaryDirectory(prefix="multilayer-bands-") as work:
+            if pool is None:
+                def submit(r0: int, r1: int):
+                    return local(r0, r1)
+            else:
+                plan_file = _save_plan(plan, mesh_in_stack, Path(work))
+
+                def submit(r0: int, r1: int):
+                    return pool.submit(_render_band_in_worker, str(plan_file), r0, r1)
+            def local(r0: int, r1: int):
+                return _Done(render_band(plan, caster, r0, r1))
+
+            def result(future, r0: int, r1: int):
+                try:
+                    return future.result()
+                except BrokenExecutor:
+                    # a worker died (out of memory, or a caller's unguarded __main__ that the
+                    # workers re-run): the rest is made here
+                    warnings.warn("band workers stopped: making the remaining bands in this process",
+                                  RuntimeWarning, stacklevel=3)
+                    nonlocal submit
+                    submit = local
+                    return render_band(plan, caster, r0, r1)
+
+            for r0, r1 in bands:  # at most jobs + 1 bands in flight: memory bounded by them
+                pending.append((submit(r0, r1), r0, r1))
+                if len(pending) > tiling.jobs:
+                    done = _drain(result(*pending.popleft()), sink, kept, filled, done, len(bands), progress)
+            while pending:
+                done = _drain(result(*pending.popleft()), sink, kept, filled, done, len(bands), progress)
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
     seconds["print pixels"] = time.perf_counter() - t0
     record = {"working_px": tiling.working_px, "factor": factor,
               "working_grid_px": [math.ceil(geometry.width_px / factor), math.ceil(geometry.height_px / factor)],
-              "band_rows": tiling.band_rows, "bands": len(bands), "jobs": tiling.jobs}
+              "band_rows": tiling.band_rows, "bands": len(bands), "jobs": tiling.jobs, "workers": kind}
     return TiledResult(seconds, notes, {"kept_px": kept, "filled_px": filled}, record)
+
+
+class _Done:
+    """A band made in this process, with the face of a future."""
+
+    def __init__(self, band: "Band"):
+        self._band = band
+
+    def result(self) -> "Band":
+        return self._band
+
+
+def _band_pool(jobs: int):
+    """(executor, "processes") for ``jobs`` > 1, else (None, "this process").
+
+    Processes, not threads: a band is many NumPy operations on a few hundred thousand pixels,
+    and with threads they wait on the GIL (2 threads gave 1.2x on 2 cores, 2 processes 1.9x).
+    The workers come from a fork server (clean processes, whatever threads this one runs) and
+    read the plan once from a file."""
+    if jobs <= 1:
+        return None, "this process"
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    method = "forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn"
+    context = multiprocessing.get_context(method)
+    if method == "forkserver":
+        # the server imports this module (and so NumPy, SciPy, Embree) once and forks the workers
+        # from it; not the caller's __main__, which a script need not guard
+        context.set_forkserver_preload([__name__])
+    # one BLAS thread per worker: the bands' small matrix products (colour conversions) with
+    # OpenBLAS's own threads in every worker ran 4x slower, its threads spinning against each other
+    saved = {name: os.environ.get(name) for name in _BLAS_THREADS}
+    os.environ.update({name: "1" for name in _BLAS_THREADS})
+    try:
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context)
+        for _ in range(jobs):  # start every worker now (the pool would wait for the first bands)
+            pool.submit(int)
+        return pool, "processes"
+    except (OSError, ValueError):  # no process pool here (sandboxes without semaphores)
+        return ThreadPoolExecutor(max_workers=jobs), "threads"
+    finally:
+        for name, value in saved.items():
+            if value is None:
+                os.environ.pop(name, None)
+            else:
+                os.environ[name] = value
+
+
+#: The thread-count variables of the BLAS libraries NumPy may use (set to 1 in the workers).
+_BLAS_THREADS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+#: The plan a worker process last read: (plan file, CoarsePlan, SurfaceCaster).
+_WORKER_PLAN: list = []
+
+
+def _save_plan(plan: CoarsePlan, mesh: ColoredMesh, folder: Path) -> str:
+    """Write the plan for the workers: its two large arrays as ``.npy`` files the workers map
+    (their pages shared between them), the rest pickled."""
+    np.save(folder / "views.npy", plan.views)
+    np.save(folder / "keep.npy", plan.keep)
+    path = folder / "plan.pickle"
+    with open(path, "wb") as fh:
+        pickle.dump((replace(plan, views=None, keep=None), mesh), fh, protocol=pickle.HIGHEST_PROTOCOL)
+    return str(path)
+
+
+def _render_band_in_worker(plan_file: str, r0: int, r1: int) -> "Band":
+    """:func:`render_band` in a worker process, the plan read from its files once."""
+    if not _WORKER_PLAN or _WORKER_PLAN[0] != plan_file:
+        folder = Path(plan_file).parent
+        with open(plan_file, "rb") as fh:
+            plan, mesh = pickle.load(fh)
+        plan = replace(plan, views=np.load(folder / "views.npy", mmap_mode="r"),
+                       keep=np.load(folder / "keep.npy", mmap_mode="r"))
+        _WORKER_PLAN[:] = [plan_file, plan, SurfaceCaster(mesh, threads=1)]
+    return render_band(_WORKER_PLAN[1], _WORKER_PLAN[2], r0, r1)
 
 
 def _drain(band: Band, sink: LayerSink, kept: list, filled: list, done: int, total: int,

@@ -372,5 +372,5 @@ def test_a_failing_band_leaves_nothing_behind(tmp_path, spot_path, monkeypatch):
     monkeypatch.setattr(tiled, "render_band", failing)
     with pytest.raises(RuntimeError, match="band failed"):
         main(["compute", str(spot_path), "--out", str(out), "--layers", "2", "--resolution", "1100",
-              "--quiet", "--no-shadow-correction", "--no-absorption"])
+              "--quiet", "--no-shadow-correction", "--no-absorption", "--jobs", "1"])
     assert (out / "stack.json").read_text() == "{}" and sorted(p.name for p in tmp_path.iterdir()) == ["big"]

@@ -4,8 +4,8 @@
   pipeline pixel for pixel (an independent path: the projection, the look choice and the
   correction of whole layers).
 - With a coarser working grid, the result must not depend on how the print rows are cut into
-  bands or how many threads make them: at 2400^2 (the ALPS's 9 tiles) one band of every row is
-  the whole-layer path, compared with 256-row bands on two threads.
+  bands or how many worker processes make them: at 2400^2 (the ALPS's 9 tiles) one band of every row is
+  the whole-layer path, compared with 256-row bands in two workers.
 - The geometry of the tiled stack (cracks, ghosts), judged by the independent renderer, must
   stay that of the whole-layer stack at the same print resolution.
 """
@@ -50,7 +50,7 @@ def test_fine_pass_on_the_working_grid_is_the_whole_layer_pipeline(spot_path, vi
     assert result.stats["kept_px"] == [int((im[..., 3] > 0).sum()) for im in whole]
 
 
-def test_bands_and_threads_do_not_change_the_pixels(spot_path):
+def test_bands_and_workers_do_not_change_the_pixels(spot_path):
     mesh, geometry, _ = placed(spot_path, "+x", 450)
     opts = _options()
     one, r1 = _tiled(mesh, geometry, opts, Tiling(working_px=150, band_rows=450, jobs=1))
@@ -112,3 +112,22 @@ def test_lit_window_is_the_rows_of_the_layer():
         full = lit.layer(k)
         for r0, r1 in ((0, 13), (13, 90), (40, 41)):
             np.testing.assert_array_equal(lit.window(k, r0, r1), full[r0:r1])
+
+
+def test_the_workers_run_with_one_blas_thread_and_the_callers_environment_is_kept(monkeypatch):
+    """The band workers' BLAS is single-threaded (its threads in every worker oversubscribed the
+    cores), and the caller's own variables come back as they were."""
+    import os
+
+    from fab.surface.tiled import _band_pool
+
+    monkeypatch.setenv("OMP_NUM_THREADS", "3")
+    monkeypatch.delenv("OPENBLAS_NUM_THREADS", raising=False)
+    pool, kind = _band_pool(2)
+    try:
+        assert kind == "processes"
+        seen = pool.submit(os.getenv, "OPENBLAS_NUM_THREADS").result()
+        assert seen == "1" and pool.submit(os.getenv, "OMP_NUM_THREADS").result() == "1"
+    finally:
+        pool.shutdown()
+    assert os.environ["OMP_NUM_THREADS"] == "3" and "OPENBLAS_NUM_THREADS" not in os.environ
