@@ -1,7 +1,7 @@
 """Time and peak memory of ``multilayer compute`` as a whole process at print resolution.
 
 Each run is a fresh ``python -m commands compute`` child; its wall time is measured around it and
-its peak memory is the largest sum, sampled every 50 ms, of the proportional set size of the child
+its peak memory is the largest sum, sampled every 200 ms, of the proportional set size of the child
 and its band workers (``/proc/PID/smaps_rollup``), at least the child's own peak resident size
 (``os.wait4``). The
 banded pipeline (the default above 1024 px) is compared with the whole-layer one
@@ -48,21 +48,17 @@ def total_memory() -> int:
 
 
 def _tree(pid: int) -> list[int]:
-    """``pid`` and its descendants (from /proc)."""
-    children: dict[int, list[int]] = {}
-    for entry in os.listdir("/proc"):
-        if entry.isdigit():
-            try:
-                with open(f"/proc/{entry}/stat") as fh:
-                    ppid = int(fh.read().rsplit(")", 1)[1].split()[1])
-            except (OSError, IndexError, ValueError):
-                continue
-            children.setdefault(ppid, []).append(int(entry))
+    """``pid`` and its descendants (``/proc/PID/task/TID/children``)."""
     out, todo = [], [pid]
     while todo:
         p = todo.pop()
         out.append(p)
-        todo.extend(children.get(p, []))
+        try:
+            for task in os.listdir(f"/proc/{p}/task"):
+                with open(f"/proc/{p}/task/{task}/children") as fh:
+                    todo.extend(int(c) for c in fh.read().split())
+        except OSError:
+            continue
     return out
 
 
@@ -82,7 +78,7 @@ def _sample_memory(pid: int, stop: threading.Event, peak: list) -> None:
     """Keep in ``peak[0]`` the largest sum of PSS over ``pid``'s process tree (the workers too)."""
     while not stop.is_set():
         peak[0] = max(peak[0], sum(_pss_bytes(p) for p in _tree(pid)))
-        stop.wait(0.05)
+        stop.wait(0.2)
 
 
 def run_compute(args: list[str]) -> dict:
@@ -130,9 +126,9 @@ def main(argv: list[str] | None = None) -> int:
     memory = total_memory()
     lines = ["# Print resolution: time and memory of compute", "",
              f"Measured by `benchmarks/bench_print_scale.py`: each figure one `compute` process (wall "
-             f"time, peak resident memory of that process) on {platform.machine()}, {os.cpu_count()} cores, "
+             f"time; peak memory of it and its band workers together, GiB) on {platform.machine()}, {os.cpu_count()} cores, "
              f"{memory / 2**30:.0f} GB. *Banded*: the default (working grid at most 1024 px, print pixels "
-             f"in 256-row bands on every core); *whole*: `--whole-layers`, the path every stack took before.",
+             f"in 256-row bands in a worker process per core); *whole*: `--whole-layers`, the path every stack took before.",
              "", "| stack | MP per layer | wall s | peak GB | bytes per output px | |", "|---|---:|---:|---:|---:|---|"]
 
     def both(label: str, layers: int, px: int, extra: list[str]) -> None:

@@ -87,12 +87,19 @@ def read_ledger(out: str | os.PathLike) -> list[dict]:
     return read_jsonl(Path(out) / LEDGER_NAME)
 
 
+#: Printed records that keep their decoded planes (the rest keep their bytes).
+KEEP_DECODED = 2
+
+
 @dataclass
 class PrintRecord:
     """One complete job: its bytes, the decoded job, the pictures and the PNGs written.
 
     Appended to ``printed`` (pictured when asked) or ``failed`` when the simulated printing
     starts. ``reflected`` and ``film`` are (H, W, 3) uint8 sRGB, as written to the PNGs.
+    ``decoded`` (the sheet's planes at the printer's dots, about 150 MB for an A4 sheet) is kept
+    for the :data:`KEEP_DECODED` most recent printed records only, then set to None: the
+    ``data`` decode again (:func:`drivers.alps.decoder.decode_job`).
     """
 
     index: int
@@ -519,6 +526,8 @@ class SimulatedAlps:
                     write_png_atomic(path, image)
                     record.paths[kind] = path
         self.printed.append(record)
+        for older in self.printed[:-KEEP_DECODED]:  # bounded memory over a long job
+            older.decoded = None
 
     @property
     def pending_job_bytes(self) -> bytes:

@@ -449,7 +449,8 @@ def _band_pool(jobs: int):
     saved = {name: os.environ.get(name) for name in _BLAS_THREADS}
     os.environ.update({name: "1" for name in _BLAS_THREADS})
     try:
-        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context)
+        pool = ProcessPoolExecutor(max_workers=jobs, mp_context=context, initializer=_end_with_parent,
+                                   initargs=(os.getpid(),))
         for _ in range(jobs):  # start every worker now (the pool would wait for the first bands)
             pool.submit(int)
         return pool, "processes"
@@ -461,6 +462,24 @@ def _band_pool(jobs: int):
                 os.environ.pop(name, None)
             else:
                 os.environ[name] = value
+
+
+def _end_with_parent(parent_pid: int) -> None:
+    """In a worker: end when the process that asked for the bands ends (it may be killed): a
+    daemon thread looks for it every half second."""
+    import threading
+
+    def watch() -> None:
+        while True:
+            time.sleep(0.5)
+            try:
+                os.kill(parent_pid, 0)
+            except ProcessLookupError:
+                os._exit(1)
+            except OSError:  # alive, but not ours to signal
+                pass
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 #: The thread-count variables of the BLAS libraries NumPy may use (set to 1 in the workers).

@@ -253,3 +253,21 @@ def test_out_pictures_at_the_preview_dpi_and_render_dpi_full(tmp_path):
     _print(full, job)
     (record,) = full.simulator.printed
     assert record.reflected.shape == (24, 24, 3) and not record.paths   # 600 dpi, no files
+
+
+def test_only_the_latest_sheets_keep_their_decoded_planes():
+    """A long job holds the planes of the last KEEP_DECODED sheets only (about 150 MB per A4
+    sheet); the older records keep their bytes, which decode to the same planes."""
+    from drivers.alps.decoder import decode_job
+    from drivers.alps.simulator import KEEP_DECODED
+
+    sim = SimulatedAlps(render=False)
+    link = AlpsLink(SimTransport(sim), timeout_s=5.0).open()
+    for n in range(KEEP_DECODED + 2):
+        link.send_job(tiny_job(("black",), width=16, rows=4 + n))
+        link.wait_until_done(timeout_s=5.0, poll_s=0.0)
+    assert [r.decoded is not None for r in sim.printed] == [False] * 2 + [True] * KEEP_DECODED
+    again = decode_job(sim.printed[0].data)
+    assert [p.ink for p in again.passes] == sim.printed[0].inks == ["black"]
+    np.testing.assert_array_equal(decode_job(sim.printed[-1].data).passes[0].plane,
+                                  sim.printed[-1].decoded.passes[0].plane)

@@ -42,9 +42,10 @@ def test_a_nine_layer_stack_prints_as_nine_jobs_on_the_simulator(stack_dir):
                            tile_id=tile.id, timeout_s=2, print_timeout_s=5, poll_s=0.01, simulator=sim)
         assert outcome.printed and outcome.bytes_sent == len(data)
     assert len(sim.printed) == 9 and not sim.rejected and not sim.failed
-    for record in sim.printed:
-        inks = [p.ink for p in record.decoded.passes]
+    for record in sim.printed:  # the passes as the simulator decoded them (it keeps the planes of the last two)
+        inks = record.inks
         assert inks[0] == "white" and inks[1:] == list(printer.colour_inks)
+    assert [p.ink for p in sim.printed[-1].decoded.passes] == sim.printed[-1].inks
 
 
 def test_file_device_writes_a_job_the_decoder_reads_back(stack_dir, tmp_path):
