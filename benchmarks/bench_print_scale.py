@@ -128,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
              f"Measured by `benchmarks/bench_print_scale.py`: each figure one `compute` process (wall "
              f"time; peak memory of it and its band workers together, GiB) on {platform.machine()}, {os.cpu_count()} cores, "
              f"{memory / 2**30:.0f} GB. *Banded*: the default (working grid at most 1024 px, print pixels "
-             f"in 256-row bands in a worker process per core); *whole*: `--whole-layers`, the path every stack took before.",
+             f"in bands of about 0.5 MP in a worker process per core); *whole*: `--whole-layers`, the path every stack took before.",
              "", "| stack | MP per layer | wall s | peak GB | bytes per output px | |", "|---|---:|---:|---:|---:|---|"]
 
     def both(label: str, layers: int, px: int, extra: list[str]) -> None:

@@ -8,7 +8,7 @@ the long side, an integer ``factor`` coarser than the print grid (:func:`coarse_
 - the lit fraction, and the look correction's targets chosen by the judge
   (:func:`fab.surface.pipeline.choose_look`).
 
-The print pixels are then made band by band (``band_rows`` full-width rows, every layer front
+The print pixels are then made band by band (full-width rows, about :data:`BAND_PX` pixels, every layer front
 to back; :func:`render_band`), each band on its own, so bands run in parallel in worker
 processes (``jobs``; threads waited on the GIL, :func:`_band_pool`) and memory is bounded by the
 bands in flight:
@@ -71,21 +71,35 @@ class Tiling:
     ----------
     working_px : int
         Longest side of the working grid the decisions are made on.
-    band_rows : int
-        Print rows per band.
+    band_rows : int or None
+        Print rows per band; None: as many as make :data:`BAND_PX` pixels (at least 16), so that
+        a band, and the memory it takes, is the same size on any tile (256 rows of a 2048 px
+        tile, 74 of a 7087 px one).
     jobs : int
         Bands made at once (worker processes; 1 makes them in this process).
     """
 
     working_px: int = 1024
-    band_rows: int = 256
+    band_rows: int | None = None
     jobs: int = field(default_factory=available_cores)
 
     def __post_init__(self):
         for name in ("working_px", "band_rows", "jobs"):
             value = getattr(self, name)
+            if value is None and name == "band_rows":
+                continue
             if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < 1:
                 raise ValueError(f"{name} must be a positive whole number, got {value!r}")
+
+    def rows_per_band(self, width_px: int) -> int:
+        """The band height for a layer ``width_px`` pixels wide."""
+        if self.band_rows is not None:
+            return int(self.band_rows)
+        return max(16, BAND_PX // max(int(width_px), 1))
+
+
+#: Pixels per band of every layer when ``Tiling.band_rows`` is not given.
+BAND_PX = 256 * 2048
 
 
 def coarse_factor(height_px: int, width_px: int, working_px: int) -> int:
@@ -372,7 +386,8 @@ def compute_surface_tiled(mesh_in_stack: ColoredMesh, geometry: Geometry, option
         t0 = time.perf_counter()
         caster.threads = 1  # the bands are the parallel work
         H, L = geometry.height_px, len(geometry.z_mm)
-        bands = [(r, min(r + tiling.band_rows, H)) for r in range(0, H, tiling.band_rows)]
+        rows = tiling.rows_per_band(geometry.width_px)
+        bands = [(r, min(r + rows, H)) for r in range(0, H, rows)]
         kept, filled = [0] * L, [0] * L
         pending: deque = deque()
         done = 0
@@ -412,7 +427,7 @@ def compute_surface_tiled(mesh_in_stack: ColoredMesh, geometry: Geometry, option
     seconds["print pixels"] = time.perf_counter() - t0
     record = {"working_px": tiling.working_px, "factor": factor,
               "working_grid_px": [math.ceil(geometry.width_px / factor), math.ceil(geometry.height_px / factor)],
-              "band_rows": tiling.band_rows, "bands": len(bands), "jobs": tiling.jobs, "workers": kind}
+              "band_rows": rows, "bands": len(bands), "jobs": tiling.jobs, "workers": kind}
     return TiledResult(seconds, notes, {"kept_px": kept, "filled_px": filled}, record)
 
 
