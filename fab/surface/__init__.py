@@ -5,7 +5,10 @@ Modules, in the order the pipeline runs them
 --------------------------------------------
 pipeline
     The whole surface pipeline: placement on the tile, projection, colour corrections, the
-    optional optimisation over views, encoding to RGBA layers.
+    optional optimisation over views, encoding to RGBA layers (every layer whole in memory).
+tiled
+    The same at print resolution: the decisions on a working grid of at most 1024 px, the print
+    pixels in bands on worker processes, streamed to the layer files (coarse, then fine).
 mean_view, kernels
     The mean visible view direction behind the layers in front (FFT convolution with the cone
     kernel), and the shadow kernel's ambient occlusion.

@@ -392,16 +392,15 @@ def compute_surface_tiled(mesh_in_stack: ColoredMesh, geometry: Geometry, option
         pending: deque = deque()
         done = 0
         with tempfile.TemporaryDirectory(prefix="multilayer-bands-") as work:
-            if pool is None:
-                def submit(r0: int, r1: int):
-                    return local(r0, r1)
-            else:
+            def local(r0: int, r1: int):
+                return _Done(render_band(plan, caster, r0, r1))
+
+            submit = local
+            if pool is not None:
                 plan_file = _save_plan(plan, mesh_in_stack, Path(work))
 
                 def submit(r0: int, r1: int):
                     return pool.submit(_render_band_in_worker, str(plan_file), r0, r1)
-            def local(r0: int, r1: int):
-                return _Done(render_band(plan, caster, r0, r1))
 
             def result(future, r0: int, r1: int):
                 try:
