@@ -284,3 +284,22 @@ def test_streamed_stack_writes_a_folder_read_back_whole(tmp_path):
         with streamed_stack(tmp_path / "other", 3, 30, 9) as layers:
             layers.write(0, s.images[0][:5])
     assert sorted(os.listdir(tmp_path)) == ["st"]
+
+
+def test_a_killed_writers_partial_folder_is_removed_by_the_next_write(tmp_path):
+    """A write killed with SIGKILL leaves ``.NAME.PID.*.partial``; the next write to the same
+    folder removes it when that process is gone, and leaves a live writer's alone."""
+    import subprocess
+    import sys
+
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True,
+                          text=True, check=True)
+    stale = tmp_path / f".st.{int(dead.stdout)}.abc123.partial"
+    live = tmp_path / f".st.{os.getpid()}.xyz789.partial"
+    other = tmp_path / ".other.1.abc.partial"
+    for folder in (stale, live, other):
+        folder.mkdir()
+        (folder / "layer_00.png").write_bytes(b"half")
+    write_stack(_stack(), tmp_path / "st")
+    assert not stale.exists() and live.exists() and other.exists()
+    read_stack(tmp_path / "st")
