@@ -8,14 +8,15 @@ the long side, an integer ``factor`` coarser than the print grid (:func:`coarse_
 - the lit fraction, and the look correction's targets chosen by the judge
   (:func:`fab.surface.pipeline.choose_look`).
 
-The print pixels are then made band by band (full-width rows, about :data:`BAND_PX` pixels, every layer front
-to back; :func:`render_band`), each band on its own, so bands run in parallel in worker
-processes (``jobs``; threads waited on the GIL, :func:`_band_pool`) and memory is bounded by the
+The print pixels are then made band by band (full-width rows, about :data:`BAND_PX` pixels
+of every layer, front to back; :func:`render_band`), each band on its own, so bands run in
+parallel in worker processes (``jobs``; threads waited on the GIL, :func:`_band_pool`) and memory is bounded by the
 bands in flight:
 
 1. the straight-on silhouette of the band (one ray per pixel);
 2. per layer, the coarse view directions interpolated bilinearly to the print pixels, and one
-   line cast through every pixel along them (:meth:`fab.surface.raycast.SurfaceCaster.nearest_facing`),
+   line cast along them through every pixel that can print there (one of its four working cells
+   is kept on the layer; every pixel of the silhouette on the last layer) (:meth:`fab.surface.raycast.SurfaceCaster.nearest_facing`),
    with the same silhouette fill and reach as the whole-layer method;
 3. the labels: where the coarse cut is the same on all four working cells around a pixel the
    pixel takes it; on a label boundary (cells that disagree) it takes the nearest-layer rule of
@@ -24,7 +25,7 @@ bands in flight:
    (:func:`fab.appearance.correct.correct_layer_to_target`), and 8-bit sRGB + alpha.
 
 Every band is a pure function of the coarse plan and its rows, so the result does not depend on
-the band height or the number of threads (tested). When the print grid is no larger than the
+the band height or the number of workers (tested). When the print grid is no larger than the
 working grid (``factor`` 1) the fine pass reproduces the whole-layer pipeline pixel for pixel.
 
 Public objects: :class:`Tiling`, :class:`CoarsePlan`, :func:`coarse_factor`, :func:`plan_coarse`,
