@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from scipy import sparse
 
-__all__ = ["area_weights", "area_resample", "area_resize"]
+__all__ = ["area_weights", "area_resample", "area_resize", "BandedAreaResize"]
 
 
 def area_weights(n: int, n_out: int) -> sparse.csr_matrix:
@@ -44,3 +44,28 @@ def area_resize(image: np.ndarray, height: int, width: int) -> np.ndarray:
     if image.shape[:2] == (height, width):
         return image.copy()
     return area_resample(area_resample(image, int(height), 0), int(width), 1)
+
+
+class BandedAreaResize:
+    """:func:`area_resize` of an (H, W, C) image given a band of rows at a time, so that the
+    whole image is never in memory: ``add(r0, band)`` for rows ``r0 : r0 + n`` in any order,
+    then ``result`` is the (height, width, C) float32 average (the same weights).
+    """
+
+    def __init__(self, rows: int, cols: int, height: int, width: int, channels: int):
+        self._wy = area_weights(int(rows), int(height)).tocsc()
+        self._wx = area_weights(int(cols), int(width))   # made once, not per band
+        self._shape = (int(height), int(width), int(channels))
+        self._sum = np.zeros((int(height), int(width) * int(channels)), np.float32)
+
+    def add(self, r0: int, band: np.ndarray) -> None:
+        """Rows ``r0 : r0 + n`` of the image, (n, W, C) float."""
+        band = np.asarray(band, np.float32)
+        n, cols, c = band.shape
+        across = self._wx @ np.moveaxis(band, 1, 0).reshape(cols, n * c)   # (width, n * C)
+        across = np.moveaxis(np.asarray(across, np.float32).reshape(-1, n, c), 0, 1).reshape(n, -1)
+        self._sum += np.asarray(self._wy[:, r0:r0 + n] @ across, np.float32)
+
+    @property
+    def result(self) -> np.ndarray:
+        return self._sum.reshape(self._shape)

@@ -144,15 +144,14 @@ def printed_layer_from_tiff(data: bytes, printer: Any, shape: tuple[int, int]) -
     averaged onto the grid as it comes.
     """
     from drivers.jobs.dryrun import resample_premultiplied
-    from fab.area_resample import area_resample, area_weights
+    from fab.area_resample import BandedAreaResize
     from fab.colour import srgb_to_linear
 
     white = None if printer.white_mode == "none" else printer.white_channel_name
     density = max(float(printer.white_density), 1e-6) if white else 1.0
     h, w = (int(v) for v in shape)
     with PrintTiffReader(data, inverted=printer.white_inverted) as reader:
-        wy = area_weights(reader.shape[0], h).tocsc()
-        premul = np.zeros((h, w * 4), np.float32)
+        average = BandedAreaResize(*reader.shape, h, w, 4)
         for r0, band in reader.bands():
             rgb, cover = _print_rgb(band), _opaque(band, white)
             ink = np.clip(1.0 - rgb.min(axis=2), 0.0, 1.0)
@@ -162,7 +161,5 @@ def printed_layer_from_tiff(data: bytes, printer: Any, shape: tuple[int, int]) -
                 colour, cover = colour[:, ::-1], cover[:, ::-1]
             cover = np.clip(cover, 0.0, 1.0).astype(np.float32)
             lin = srgb_to_linear(np.clip(colour, 0.0, 1.0).astype(np.float32))
-            part = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
-            part = area_resample(part, w, 1).reshape(part.shape[0], -1)
-            premul += np.asarray(wy[:, r0:r0 + part.shape[0]] @ part, np.float32)
-    return resample_premultiplied(premul.reshape(h, w, 4))
+            average.add(r0, np.concatenate([lin * cover[..., None], cover[..., None]], axis=2))
+    return resample_premultiplied(average.result)

@@ -16,7 +16,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fab.absorption import AirlightModel
-from fab.area_resample import area_resample, area_resize, area_weights
+from fab.area_resample import BandedAreaResize, area_resize
 from fab.colour import from_uint8, linear_to_srgb, srgb8_to_linear
 from fab.cores import available_cores
 
@@ -133,22 +133,17 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None,
 
 def _premultiplied_banded(image: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     """Premultiplied linear colour (h, w, 3) and coverage (h, w) of an (H, W, 4) uint8 layer
-    area-averaged onto (h, w), :data:`_BAND_ROWS` rows at a time (the same weights as
-    :func:`fab.area_resample.area_resize`)."""
-    H = image.shape[0]
-    wy = area_weights(H, h).tocsc()
-    premult = np.zeros((h, w * 3), np.float32)
-    alpha = np.zeros((h, w), np.float32)
+    area-averaged onto (h, w), :data:`_BAND_ROWS` rows at a time
+    (:class:`fab.area_resample.BandedAreaResize`)."""
+    H, W = image.shape[:2]
+    average = BandedAreaResize(H, W, h, w, 4)
     for r0 in range(0, H, _BAND_ROWS):
         band = image[r0:r0 + _BAND_ROWS]
         a = from_uint8(band[..., 3])
-        if not a.any():
-            continue
-        rows = wy[:, r0:r0 + band.shape[0]]
-        pm = area_resample(srgb8_to_linear(band[..., :3]) * a[..., None], w, 1)
-        premult += np.asarray(rows @ pm.reshape(band.shape[0], -1), np.float32)
-        alpha += np.asarray(rows @ area_resample(a, w, 1), np.float32)
-    return premult.reshape(h, w, 3), alpha
+        if a.any():
+            average.add(r0, np.concatenate([srgb8_to_linear(band[..., :3]) * a[..., None], a[..., None]], axis=2))
+    out = average.result
+    return out[..., :3], out[..., 3]
 
 
 def printed_rgba(layers: LookLayers) -> np.ndarray:

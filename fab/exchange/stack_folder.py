@@ -186,14 +186,20 @@ def png_size(path: Path) -> tuple[int, int]:
     return width, height
 
 
-def _read_layer(folder: Path, entry: LayerEntry, width: int, height: int) -> np.ndarray:
-    """(height, width, 4) uint8 of one layer; its size is checked from the PNG header first,
-    so a header claiming a huge image is refused before anything is decoded."""
+def _checked_layer_path(folder: Path, entry: LayerEntry, width: int, height: int) -> Path:
+    """The layer's image path, once its PNG header says the manifest's size."""
     image_path = folder / entry.image
     size = png_size(image_path)
     if size != (width, height):
         raise StackFormatError(f"{image_path}: {size[0]}x{size[1]} px, manifest says "
                                f"{width}x{height}")
+    return image_path
+
+
+def _read_layer(folder: Path, entry: LayerEntry, width: int, height: int) -> np.ndarray:
+    """(height, width, 4) uint8 of one layer; its size is checked from the PNG header first,
+    so a header claiming a huge image is refused before anything is decoded."""
+    image_path = _checked_layer_path(folder, entry, width, height)
     try:
         with held_library_output(("PIL",)), Image.open(image_path) as im:
             rgba = np.asarray(im if im.mode == "RGBA" else im.convert("RGBA"))  # no copy when RGBA
@@ -271,10 +277,7 @@ def read_stack(folder: str | os.PathLike, lazy: bool | str = False) -> Stack:
         lazy = len(entries) * width * height * 4 > EAGER_BYTES
     if lazy:
         for entry in entries:
-            size = png_size(folder / entry.image)
-            if size != (width, height):
-                raise StackFormatError(f"{folder / entry.image}: {size[0]}x{size[1]} px, manifest says "
-                                       f"{width}x{height}")
+            _checked_layer_path(folder, entry, width, height)
         images = LayerImages(folder, entries, width, height)
     else:
         images = [_read_layer(folder, entry, width, height) for entry in entries]

@@ -26,3 +26,15 @@ def test_area_resize_weighs_partly_covered_samples_by_their_overlap():
     # cell width 0.6 samples: [0, .6) [.6, 1.2) [1.2, 1.8) [1.8, 2.4) [2.4, 3)
     expected = [3.0, (0.4 * 3 + 0.2 * 6) / 0.6, 6.0, (0.2 * 6 + 0.4 * 9) / 0.6, 9.0]
     np.testing.assert_allclose(up, expected, rtol=1e-6)
+
+
+def test_banded_resize_in_any_band_order_is_the_whole_resize():
+    from fab.area_resample import BandedAreaResize, area_resize
+
+    rng = np.random.default_rng(2)
+    image = rng.random((203, 131, 4)).astype(np.float32)
+    banded = BandedAreaResize(203, 131, 37, 60, 4)
+    for r0 in (150, 0, 64, 13, 100):  # unequal bands, out of order
+        r1 = {150: 203, 0: 13, 64: 100, 13: 64, 100: 150}[r0]
+        banded.add(r0, image[r0:r1])
+    np.testing.assert_allclose(banded.result, area_resize(image, 37, 60), atol=1e-6)
