@@ -52,14 +52,25 @@ def _within(rgb: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     return ok[:, 0] & ok[:, 1] & ok[:, 2]
 
 
+def _columns(m: np.ndarray, v: np.ndarray) -> list[np.ndarray]:
+    """``v @ m.T`` of (N, 3) ``v`` as three contiguous (N,) columns (elementwise: faster than a
+    product with an inner dimension of 3)."""
+    x, y, z = v[:, 0], v[:, 1], v[:, 2]
+    return [m[i, 0] * x + m[i, 1] * y + m[i, 2] * z for i in range(3)]
+
+
 def _neutral_anchor(lightness: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int) -> np.ndarray:
     """The colour ``lo + u (hi - lo)`` (a neutral print) whose Oklab lightness is nearest the
-    wanted one; (N, 3) linear RGB, always inside the box."""
+    wanted one; (N, 3) linear RGB, always inside the box.
+
+    LMS is linear in ``u``, so each bisection step is three multiply-adds, three cube roots and
+    the lightness row of the second matrix."""
+    base, slope = _columns(_M1, lo), _columns(_M1, hi - lo)
     u_lo = np.zeros(lightness.shape)
     u_hi = np.ones(lightness.shape)
     for _ in range(steps):
         u = 0.5 * (u_lo + u_hi)
-        light = linear_to_oklab(lo + u[:, None] * (hi - lo))[:, 0]
+        light = sum(_M2[0, j] * np.cbrt(base[j] + u * slope[j]) for j in range(3))
         darker = light < lightness
         u_lo = np.where(darker, u, u_lo)
         u_hi = np.where(darker, u_hi, u)
@@ -105,13 +116,22 @@ def map_into_box(wanted: np.ndarray, lo: np.ndarray, hi: np.ndarray, steps: int 
         target = linear_to_oklab(np.maximum(w, 0.0))
         anchor_rgb = _neutral_anchor(target[:, 0], l_, h_, steps)
         anchor = linear_to_oklab(anchor_rgb)
+        # the cube roots of LMS are linear along the line: each step cubes them and applies
+        # the first matrix, channel by channel
+        base, slope = _columns(_M2_INV, anchor), _columns(_M2_INV, target - anchor)
+        lo_c = [l_[:, i] - tol for i in range(3)]
+        hi_c = [h_[:, i] + tol for i in range(3)]
         s_in = np.zeros(w.shape[0])   # fraction of the way known to be inside
         s_out = np.ones(w.shape[0])   # known to be outside
-        slack_lo, slack_hi = l_ - tol, h_ + tol
         for _ in range(steps):
             s = 0.5 * (s_in + s_out)
-            rgb = oklab_to_linear(anchor + s[:, None] * (target - anchor))
-            ok = _within(rgb, slack_lo, slack_hi)
+            roots = [base[j] + s * slope[j] for j in range(3)]
+            cubes = [r * r * r for r in roots]
+            ok = None
+            for i in range(3):
+                c = _M1_INV[i, 0] * cubes[0] + _M1_INV[i, 1] * cubes[1] + _M1_INV[i, 2] * cubes[2]
+                inside = (c >= lo_c[i]) & (c <= hi_c[i])
+                ok = inside if ok is None else ok & inside
             s_in = np.where(ok, s, s_in)
             s_out = np.where(ok, s_out, s)
         out[outside] = oklab_to_linear(anchor + s_in[:, None] * (target - anchor))

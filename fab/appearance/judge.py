@@ -16,8 +16,8 @@ What the adaptations forgive is reported beside them, with nothing fitted:
 * *contrast kept*: the spread of the look's CIE L* (95th less 5th percentile over the judged
   pixels) over the same spread of the albedo's. 1 keeps the object's contrast; a veil or a dimmed
   object lowers it;
-* *SSIM of lightness*: the structural similarity (Wang et al. 2004, scikit-image's
-  ``structural_similarity`` with Gaussian weights, sigma 1.5 px) of the look's L* against the
+* *SSIM of lightness*: the structural similarity (Wang et al. 2004, with Gaussian weights of
+  sigma 1.5 px, as scikit-image's ``structural_similarity`` makes it) of the look's L* against the
   albedo's, averaged over the judged pixels. It sees lost local contrast and a lifted mean as well
   as structure that disagrees.
 """
@@ -28,10 +28,11 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from fab.colour import _colour_science, delta_e_2000, linear_to_srgb
+from fab.colour import delta_e_2000, linear_to_srgb, srgb_to_lab
 
 __all__ = ["fit_gain_offset", "fit_gain", "adapt", "LookErrors", "look_errors", "hue_difference_deg", "lab",
-           "lightness", "contrast_spread", "contrast_kept", "lightness_ssim", "ADAPTATIONS"]
+           "lightness", "contrast_spread", "contrast_kept", "lightness_ssim", "ssim_map_gaussian",
+           "ADAPTATIONS"]
 
 #: What each adapted figure allows, as reported beside it (``scores.json``, ``stack.json``).
 ADAPTATIONS = {
@@ -149,8 +150,6 @@ def lightness_ssim(look_l: np.ndarray, albedo_l: np.ndarray, mask: np.ndarray, s
     -------
     float in [-1, 1]; NaN when no pixel is judged.
     """
-    from skimage.metrics import structural_similarity
-
     mask = np.asarray(mask, bool)
     if not mask.any():
         return float("nan")
@@ -158,9 +157,41 @@ def lightness_ssim(look_l: np.ndarray, albedo_l: np.ndarray, mask: np.ndarray, s
     b = np.where(mask, albedo_l, float(np.mean(albedo_l[mask]))).astype(np.float64)
     if min(mask.shape) < 7:
         return float("nan")
-    _, ssim_map = structural_similarity(a, b, data_range=100.0, gaussian_weights=True, sigma=sigma_px,
-                                        use_sample_covariance=False, full=True)
+    ssim_map = ssim_map_gaussian(a, b, 100.0, sigma_px)
     return float(np.mean(ssim_map[mask]))
+
+
+def ssim_map_gaussian(a: np.ndarray, b: np.ndarray, data_range: float, sigma_px: float = 1.5) -> np.ndarray:
+    """Wang et al.'s (2004) structural similarity map with Gaussian weights.
+
+    Local means, variances and covariance under a Gaussian window (``sigma_px``, truncated at
+    3.5 sigma, mirrored at the edges), population statistics, ``C1 = (0.01 R)^2`` and
+    ``C2 = (0.03 R)^2``: scikit-image's ``structural_similarity(gaussian_weights=True,
+    use_sample_covariance=False, full=True)`` map, which the tests compare it with.
+
+    Parameters
+    ----------
+    a, b : (H, W) float
+    data_range : float
+        R, the range of the values (100 for L*).
+    sigma_px : float
+
+    Returns
+    -------
+    (H, W) float64
+    """
+    from scipy.ndimage import gaussian_filter
+
+    a = np.asarray(a, np.float64)
+    b = np.asarray(b, np.float64)
+
+    def local(x: np.ndarray) -> np.ndarray:
+        return gaussian_filter(x, sigma_px, mode="reflect", truncate=3.5)
+
+    ua, ub = local(a), local(b)
+    va, vb, cov = local(a * a) - ua * ua, local(b * b) - ub * ub, local(a * b) - ua * ub
+    c1, c2 = (0.01 * data_range) ** 2, (0.03 * data_range) ** 2
+    return ((2 * ua * ub + c1) * (2 * cov + c2)) / ((ua * ua + ub * ub + c1) * (va + vb + c2))
 
 
 def adapt(look: np.ndarray, gain: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -170,9 +201,7 @@ def adapt(look: np.ndarray, gain: np.ndarray, offset: np.ndarray) -> np.ndarray:
 
 def lab(linear_rgb: np.ndarray) -> np.ndarray:
     """CIE Lab (D65) of linear sRGB-primaries colours, (..., 3)."""
-    colour = _colour_science()
-    srgb = linear_to_srgb(np.asarray(linear_rgb, np.float32)).astype(np.float64)
-    return colour.XYZ_to_Lab(colour.sRGB_to_XYZ(srgb))
+    return srgb_to_lab(linear_to_srgb(np.asarray(linear_rgb, np.float32)).astype(np.float64))
 
 
 def hue_difference_deg(lab_a: np.ndarray, lab_b: np.ndarray) -> np.ndarray:
