@@ -378,12 +378,16 @@ def compute_surface_tiled(mesh_in_stack: ColoredMesh, geometry: Geometry, option
         raise ValueError(f"the tiled pipeline does not make {why}: use the whole-layer pipeline")
     if not 0 < geometry.theta_max_rad < math.pi / 2:
         raise ValueError(f"theta_max must be in (0, 90) degrees, got {math.degrees(geometry.theta_max_rad):.1f}")
-    # the band workers start first: they import while the working grid is decided
-    pool, kind = _band_pool(tiling.jobs)
+    # the band workers start first, from a thread: they start and import while the working grid
+    # is decided (starting them blocks for a third of a second)
+    starter = ThreadPoolExecutor(max_workers=1, thread_name_prefix="band-workers")
+    starting = starter.submit(_band_pool, tiling.jobs)
+    starter.shutdown(wait=False)
     try:
         caster = SurfaceCaster(mesh_in_stack)
         factor = coarse_factor(geometry.height_px, geometry.width_px, tiling.working_px)
         plan, seconds, notes = plan_coarse(mesh_in_stack, geometry, options, factor, caster, progress)
+        pool, kind = starting.result()
         t0 = time.perf_counter()
         caster.threads = 1  # the bands are the parallel work
         H, L = geometry.height_px, len(geometry.z_mm)
@@ -422,6 +426,7 @@ def compute_surface_tiled(mesh_in_stack: ColoredMesh, geometry: Geometry, option
             while pending:
                 done = _drain(result(*pending.popleft()), sink, kept, filled, done, len(bands), progress)
     finally:
+        pool = starting.result()[0]  # (waits for the start when the working grid failed first)
         if pool is not None:
             pool.shutdown(wait=True, cancel_futures=True)
     seconds["print pixels"] = time.perf_counter() - t0
