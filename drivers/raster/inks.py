@@ -1,0 +1,205 @@
+"""What a printer's inks do: a Yule-Nielsen modified Neugebauer model with dot gain.
+
+A halftone of ``n`` inks at area coverages ``a`` (the fractions of dots the driver asks for) is
+seen, averaged over its dots, as (linear RGB reflectance, on the white underbase)::
+
+    a_eff_i = g_i(a_i)                                  dot gain: a monotone curve per ink
+    w_p     = prod_i (a_eff_i if ink i in p else 1 - a_eff_i)    Demichel weights, 2**n primaries
+    R       = (sum_p w_p P_p ** (1 / n_yn)) ** n_yn     Yule-Nielsen n (1: plain Neugebauer)
+
+The 2**n Neugebauer primaries ``P_p`` are the colours of the solid overprints: bare underbase,
+each ink alone, each pair, all three. Real ribbons absorb out of their band (a cyan that takes
+some green), their dots spread (dot gain) and light that enters the white between dots leaves
+through a dot (the Yule-Nielsen effect); overprints trap (a second ribbon sticks less well on the
+first), so a pair's primary is not the product of its inks. The model carries all four.
+
+Primary index ``p`` is a bit set: bit ``k`` set means ink ``k`` of :attr:`InkModel.inks` is
+present, so ``P[0]`` is the bare white and ``P[2**n - 1]`` all inks together.
+
+:func:`nominal_inks` is the driver's assumed ribbons (:mod:`drivers.alps.film`) written in this
+form: primaries ``white * prod T_i**2`` (each dot filters twice), no dot gain, ``n_yn = 1``; it
+gives exactly :func:`drivers.raster.separation.expected_reflectance`. A measured model comes from
+``multilayer calibrate inks fit`` and is stored as ``inks.toml`` (:mod:`drivers.raster.inks_file`).
+
+:meth:`InkModel.separate` inverts the model: the coverages whose reflectance is nearest a wanted
+colour in CIE Lab (exact inside the gamut), through an inverse table on an sRGB grid made once
+per model.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from functools import cached_property
+
+import numpy as np
+
+__all__ = ["InkModel", "nominal_inks", "demichel_weights", "IDENTITY_GAIN_KNOTS"]
+
+#: Coverage knots of an identity dot-gain curve.
+IDENTITY_GAIN_KNOTS = (0.0, 1.0)
+#: Side of the sRGB grid of the inverse table (33 ** 3 colours).
+INVERSE_GRID = 33
+
+
+def demichel_weights(coverage: np.ndarray) -> np.ndarray:
+    """Demichel weights of independent halftones: (..., n) coverages -> (..., 2**n) weights.
+
+    Weight ``p`` is the fraction of the area where exactly the inks of bit set ``p`` lie; the
+    weights sum to 1.
+    """
+    a = np.asarray(coverage, np.float64)
+    w = np.ones(a.shape[:-1] + (1,))
+    for k in range(a.shape[-1]):
+        ak = a[..., k:k + 1]
+        w = np.concatenate([w * (1.0 - ak), w * ak], axis=-1)   # bit k: + 2**k
+    return w
+
+
+@dataclass(frozen=True)
+class InkModel:
+    """A printer's inks (module docstring).
+
+    Attributes
+    ----------
+    inks : tuple of str
+        Ink names in bit order, e.g. ``("cyan", "magenta", "yellow")``.
+    primaries : (2**n, 3) float
+        Linear RGB reflectance of every overprint (bit ``k`` = ink ``k``), in (0, 1].
+    yule_nielsen_n : float
+        >= 1; 1 is the plain Neugebauer model.
+    gain_knots : (m,) float
+        Increasing coverages from 0 to 1 at which the dot-gain curves are given.
+    gain : (n, m) float
+        Effective coverage of each ink at the knots: increasing, 0 at 0 and 1 at 1.
+    source : str
+        Where the values come from (``"nominal"``, or what was measured and when).
+    """
+
+    inks: tuple[str, ...]
+    primaries: np.ndarray
+    yule_nielsen_n: float = 1.0
+    gain_knots: np.ndarray = field(default_factory=lambda: np.array(IDENTITY_GAIN_KNOTS))
+    gain: np.ndarray | None = None
+    source: str = "nominal"
+
+    def __post_init__(self):
+        n = len(self.inks)
+        prim = np.asarray(self.primaries, np.float64)
+        knots = np.asarray(self.gain_knots, np.float64)
+        gain = np.tile(knots, (n, 1)) if self.gain is None else np.asarray(self.gain, np.float64)
+        object.__setattr__(self, "inks", tuple(self.inks))
+        object.__setattr__(self, "primaries", prim)
+        object.__setattr__(self, "gain_knots", knots)
+        object.__setattr__(self, "gain", gain)
+        problems = []
+        if n < 1 or len(set(self.inks)) != n:
+            problems.append(f"inks must be distinct names, got {list(self.inks)}")
+        if prim.shape != (2 ** n, 3) or not np.all(np.isfinite(prim)) or prim.min() <= 0 or prim.max() > 1.5:
+            problems.append(f"primaries must be {2 ** n} x 3 reflectances in (0, 1.5], got shape {prim.shape}")
+        if not (np.isfinite(self.yule_nielsen_n) and 1.0 <= self.yule_nielsen_n <= 20.0):
+            problems.append(f"yule_nielsen_n must be in [1, 20], got {self.yule_nielsen_n}")
+        if knots.ndim != 1 or knots.size < 2 or knots[0] != 0 or knots[-1] != 1 or np.any(np.diff(knots) <= 0):
+            problems.append("gain_knots must increase from 0 to 1")
+        elif gain.shape != (n, knots.size) or not np.all(np.isfinite(gain)) \
+                or np.any(np.abs(gain[:, 0]) > 1e-9) or np.any(np.abs(gain[:, -1] - 1) > 1e-9) \
+                or np.any(np.diff(gain, axis=1) < -1e-12):
+            problems.append(f"gain must be {n} increasing curves from 0 to 1 over the {knots.size} knots")
+        if problems:
+            raise ValueError("; ".join(problems))
+
+    @property
+    def n_inks(self) -> int:
+        return len(self.inks)
+
+    def effective(self, coverage: np.ndarray) -> np.ndarray:
+        """Dot gain: asked coverages (..., n) in [0, 1] -> effective coverages (..., n)."""
+        a = np.clip(np.asarray(coverage, np.float64), 0.0, 1.0)
+        return np.stack([np.interp(a[..., k], self.gain_knots, self.gain[k]) for k in range(self.n_inks)],
+                        axis=-1)
+
+    def reflectance(self, coverage: np.ndarray) -> np.ndarray:
+        """Linear RGB reflectance (..., 3) of halftones of asked coverages (..., n)."""
+        w = demichel_weights(self.effective(coverage))
+        m = 1.0 / self.yule_nielsen_n
+        return (w @ self.primaries ** m) ** self.yule_nielsen_n
+
+    def white(self) -> np.ndarray:
+        """The bare underbase, linear RGB (3,)."""
+        return self.primaries[0].copy()
+
+    @cached_property
+    def _inverse(self):
+        from scipy.interpolate import RegularGridInterpolator
+
+        axis = np.linspace(0.0, 1.0, INVERSE_GRID)
+        grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+        cov = self.solve(srgb_grid_linear(grid))
+        return RegularGridInterpolator((axis, axis, axis), cov.reshape(INVERSE_GRID, INVERSE_GRID,
+                                                                       INVERSE_GRID, self.n_inks))
+
+    def separate(self, srgb: np.ndarray) -> np.ndarray:
+        """Coverages (..., n) in [0, 1] for sRGB-encoded colours (..., 3) in [0, 1]: the inverse
+        table (trilinear between the grid's exact solutions, :meth:`solve`)."""
+        if self.n_inks != 3:
+            raise ValueError(f"separation of a measured ink model needs 3 inks, got {self.n_inks}")
+        x = np.clip(np.asarray(srgb, np.float64), 0.0, 1.0)
+        out = self._inverse(x.reshape(-1, 3))
+        return np.clip(out, 0.0, 1.0).reshape(x.shape[:-1] + (self.n_inks,))
+
+    def solve(self, linear: np.ndarray, iterations: int = 30) -> np.ndarray:
+        """The coverages (N, 3) whose reflectance is nearest each linear colour (N, 3) in CIE Lab:
+        projected Gauss-Newton with a numerical Jacobian, from the nominal complement."""
+        from fab.colour import SRGB_TO_XYZ, xyz_to_lab
+
+        if self.n_inks != 3:
+            raise ValueError(f"solving a measured ink model needs 3 inks, got {self.n_inks}")
+        target = xyz_to_lab(np.asarray(linear, np.float64) @ SRGB_TO_XYZ.T)
+        white = self.white()
+        # start from the complement in each ink's own absorbing channel
+        order = [int(np.argmin(self.primaries[1 << k] / white)) for k in range(3)]
+        a = np.clip(1.0 - np.asarray(linear, np.float64)[:, order] / white[order], 0.0, 1.0)
+        h = 1e-4
+
+        def lab(cov: np.ndarray) -> np.ndarray:
+            return xyz_to_lab(np.maximum(self.reflectance(cov), 0.0) @ SRGB_TO_XYZ.T)
+
+        for _ in range(iterations):
+            f = lab(a)
+            r = f - target
+            J = np.empty((a.shape[0], 3, 3))
+            for k in range(3):
+                step = np.where(a[:, k] > 1 - h, -h, h)
+                b = a.copy()
+                b[:, k] += step
+                J[:, :, k] = (lab(b) - f) / step[:, None]
+            # damped normal equations (Levenberg): robust where an ink barely changes the colour
+            JtJ = np.einsum("nij,nik->njk", J, J) + 1e-6 * np.eye(3)
+            g = np.einsum("nij,ni->nj", J, r)
+            delta = np.linalg.solve(JtJ, g[..., None])[..., 0]
+            new = np.clip(a - delta, 0.0, 1.0)
+            if np.max(np.abs(new - a)) < 1e-7:
+                a = new
+                break
+            a = new
+        return a
+
+
+def srgb_grid_linear(srgb: np.ndarray) -> np.ndarray:
+    """Exact sRGB decoding (float64) of encoded values (..., 3)."""
+    c = np.asarray(srgb, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def nominal_inks(inks: tuple[str, ...] = ("cyan", "magenta", "yellow")) -> InkModel:
+    """The driver's assumed ribbons (:data:`drivers.alps.film.RIBBON_TRANSMITTANCE` over the
+    :data:`~drivers.alps.film.WHITE_REFLECTANCE` underbase) as an :class:`InkModel`."""
+    from drivers.alps.film import RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE
+
+    n = len(inks)
+    t2 = np.array([np.asarray(RIBBON_TRANSMITTANCE[i], np.float64) ** 2 for i in inks])
+    prim = np.full((2 ** n, 3), WHITE_REFLECTANCE, np.float64)
+    for p in range(2 ** n):
+        for k in range(n):
+            if p >> k & 1:
+                prim[p] *= t2[k]
+    return InkModel(tuple(inks), prim, 1.0, source="nominal")
