@@ -130,6 +130,70 @@ def _grid(w_mm: float, h_mm: float, n_patches: int) -> tuple[float, int, int, in
     raise ValueError(f"printable area {w_mm:g} x {h_mm:g} mm is too small for the chart")
 
 
+@dataclass
+class GridLayout:
+    """A chart's grid: patch cells and fiducial discs (chart mm, x right, y down).
+
+    Attributes
+    ----------
+    pitch_mm, gutter_mm : float
+    fiducials : list of dict
+        ``name``, ``centre_mm``, ``radius_mm`` (the module docstring's five discs).
+    cells_mm : list of [x0, y0, x1, y1]
+        The cells left for patches, row by row.
+    """
+
+    pitch_mm: float
+    gutter_mm: float
+    fiducials: list[dict]
+    cells_mm: list[list[float]]
+
+
+def grid_layout(w_mm: float, h_mm: float, n_patches: int) -> GridLayout:
+    """The largest grid of at least ``n_patches`` cells on a ``w_mm`` x ``h_mm`` area, with the
+    five fiducial blocks (module docstring) reserved; cells centred in the area."""
+    pitch, cols, rows, k = _grid(w_mm, h_mm, n_patches)
+    gutter = max(1.0, 0.2 * pitch)
+    ox = (w_mm - cols * pitch) / 2 + gutter / 2  # grid origin: cells centred in the area
+    oy = (h_mm - rows * pitch) / 2 + gutter / 2
+
+    # fiducial blocks: k x k cells at the four corners and the middle of the top edge
+    cm = (cols - k) // 2
+    blocks = {"top-left": (0, 0), "top-middle": (cm, 0), "top-right": (cols - k, 0),
+              "bottom-right": (cols - k, rows - k), "bottom-left": (0, rows - k)}
+    block_mm = k * pitch - gutter
+    r_big = block_mm / 3.4                       # leaves a quiet zone of 0.7 r_big in its block
+    r_small = r_big / 1.6
+    radii = {"top-left": r_small, "top-middle": r_small, "top-right": 1.25 * r_small,
+             "bottom-right": r_big, "bottom-left": r_small}
+    reserved = set()
+    fiducials = []
+    for name, (c0, r0) in blocks.items():
+        for dc in range(k):
+            for dr in range(k):
+                reserved.add((c0 + dc, r0 + dr))
+        cx = ox + c0 * pitch + block_mm / 2
+        cy = oy + r0 * pitch + block_mm / 2
+        fiducials.append({"name": name, "centre_mm": [round(cx, 6), round(cy, 6)],
+                          "radius_mm": round(radii[name], 6)})
+    size = pitch - gutter
+    cells = []
+    for r in range(rows):
+        for c in range(cols):
+            if (c, r) not in reserved:
+                x0, y0 = ox + c * pitch, oy + r * pitch
+                cells.append([round(x0, 6), round(y0, 6), round(x0 + size, 6), round(y0 + size, 6)])
+    return GridLayout(pitch, gutter, fiducials, cells)
+
+
+def fiducial_coverage(h: int, w: int, fiducials: list[dict], px_mm: float) -> np.ndarray:
+    """(h, w) float32: the fraction of each chart pixel (``px_mm`` wide) the fiducial discs cover."""
+    cov = np.zeros((h, w), np.float32)
+    for f in fiducials:
+        cov = np.maximum(cov, _disc_coverage(h, w, f["centre_mm"][0], f["centre_mm"][1], f["radius_mm"], px_mm))
+    return cov
+
+
 def _disc_coverage(h: int, w: int, cx: float, cy: float, r: float, px_mm: float) -> np.ndarray:
     """Fraction of each pixel inside a disc (centre/radius in mm), by 4x4 supersampling."""
     cov = np.zeros((h, w), np.float32)
@@ -166,31 +230,8 @@ def make_chart(printer, tile, *, seed: int = 0) -> Chart:
     w_mm = float(tile.width_mm) - 2.0 * float(tile.margin_mm)
     h_mm = float(tile.height_mm) - 2.0 * float(tile.margin_mm)
     patches = _patch_list()
-    pitch, cols, rows, k = _grid(w_mm, h_mm, len(patches))
-    gutter = max(1.0, 0.2 * pitch)
-    ox = (w_mm - cols * pitch) / 2 + gutter / 2  # grid origin: cells centred in the area
-    oy = (h_mm - rows * pitch) / 2 + gutter / 2
-
-    # fiducial blocks: k x k cells at the four corners and the middle of the top edge
-    cm = (cols - k) // 2
-    blocks = {"top-left": (0, 0), "top-middle": (cm, 0), "top-right": (cols - k, 0),
-              "bottom-right": (cols - k, rows - k), "bottom-left": (0, rows - k)}
-    block_mm = k * pitch - gutter
-    r_big = block_mm / 3.4                       # leaves a quiet zone of 0.7 r_big in its block
-    r_small = r_big / 1.6
-    radii = {"top-left": r_small, "top-middle": r_small, "top-right": 1.25 * r_small,
-             "bottom-right": r_big, "bottom-left": r_small}
-    reserved = set()
-    fiducials = []
-    for name, (c0, r0) in blocks.items():
-        for dc in range(k):
-            for dr in range(k):
-                reserved.add((c0 + dc, r0 + dr))
-        cx = ox + c0 * pitch + block_mm / 2
-        cy = oy + r0 * pitch + block_mm / 2
-        fiducials.append({"name": name, "centre_mm": [round(cx, 6), round(cy, 6)],
-                          "radius_mm": round(radii[name], 6)})
-    cells = [(c, r) for r in range(rows) for c in range(cols) if (c, r) not in reserved]
+    grid = grid_layout(w_mm, h_mm, len(patches))
+    pitch, gutter, fiducials, cells = grid.pitch_mm, grid.gutter_mm, grid.fiducials, grid.cells_mm
 
     # fill leftover cells with more white and black, alternately
     while len(patches) < len(cells):
@@ -201,11 +242,8 @@ def make_chart(printer, tile, *, seed: int = 0) -> Chart:
                         "srgb": [1.0] * 3 if white else [0.0] * 3})
 
     order = np.random.default_rng(seed).permutation(len(cells))
-    size = pitch - gutter
     for p, ci in zip(patches, order):
-        c, r = cells[ci]
-        x0, y0 = ox + c * pitch, oy + r * pitch
-        p["rect_mm"] = [round(x0, 6), round(y0, 6), round(x0 + size, 6), round(y0 + size, 6)]
+        p["rect_mm"] = list(cells[ci])
 
     # render
     px_mm = 25.4 / dpi
@@ -219,9 +257,7 @@ def make_chart(printer, tile, *, seed: int = 0) -> Chart:
         rs = np.nonzero((centres_y >= y0) & (centres_y < y1))[0]
         if cs.size and rs.size:
             rgb[rs[0]:rs[-1] + 1, cs[0]:cs[-1] + 1] = p["srgb"]
-    for f in fiducials:
-        cov = _disc_coverage(hpx, wpx, f["centre_mm"][0], f["centre_mm"][1], f["radius_mm"], px_mm)
-        rgb *= (1.0 - cov)[..., None]
+    rgb *= (1.0 - fiducial_coverage(hpx, wpx, fiducials, px_mm))[..., None]
     image = np.empty((hpx, wpx, 4), np.uint8)
     image[..., :3] = np.clip(np.rint(rgb * 255.0), 0, 255).astype(np.uint8)
     image[..., 3] = 255

@@ -16,6 +16,9 @@ otherwise (``render_dpi=full``: the finest square grid, 600 dpi for 600 and 1200
 two 370 MB float images per A4 sheet), and written as PNGs to ``out``. Status then runs IDLE -> PRINTING
 (``polls_per_pass`` polls per pass, the head record following the pass) -> DONE (once) -> IDLE.
 ``SIM_*`` states are simulator-only codes (:class:`~drivers.alps.opcodes.StatusState`).
+With ``inks=FILE`` (:mod:`drivers.alps.film_physics`) the printer has ribbons of its own, unlike
+the driver's nominal ones, and the reflected picture shows how they put the dots on the film:
+what the ink calibration (``multilayer calibrate inks``) measures.
 
 Faults (``fault=`` one name or several; ``after=N`` = data chunks handled normally first):
 
@@ -147,6 +150,13 @@ def _render_dpi(text: str) -> int | None:
     return dpi
 
 
+def _ribbons(text: str):
+    """A simulated-ribbons file (:mod:`drivers.alps.film_physics`): this printer's own inks."""
+    from .film_physics import read_simulated_ribbons
+
+    return read_simulated_ribbons(text)
+
+
 def _picture_dpi(decoded, render_dpi: int | None) -> int:
     """``render_dpi``, or the job's finest square grid when None or when the page would be
     smaller than one picture pixel at ``render_dpi`` (a test sheet of a few dots)."""
@@ -190,13 +200,17 @@ class SimulatedAlps:
         Resolution of the pictures, square pixels (must divide the job's rows and dots per
         inch); None: the finest square grid of each job (600 dpi on an A4 sheet: two ~370 MB
         float images while rendering).
+    inks : drivers.alps.film_physics.SimulatedRibbons or None
+        This printer's own ribbons (query ``inks=FILE``): the reflected picture shows how they
+        put the dots on the film (dot gain, out-of-band absorption, trapping, scattering); None:
+        the driver's nominal ribbons. The light-table picture stays nominal.
     """
 
     def __init__(self, model: str = "alps-md5500", *, cassettes: Iterable[str] = DEFAULT_CASSETTES,
                  fault: str | Iterable[str] | None = None, after: int = 0, delay_s: float = 0.0,
                  ink: str | None = None, out: str | os.PathLike | None = None,
                  polls_per_pass: int = 1, decode: bool = True, render: bool | None = None,
-                 render_dpi: int | None = PREVIEW_DPI):
+                 render_dpi: int | None = PREVIEW_DPI, inks=None):
         if model not in MODELS:
             raise ValueError(f"unknown simulated model {model!r}: use one of {', '.join(MODELS)}")
         self.model, self.link = model, MODELS[model]
@@ -215,6 +229,7 @@ class SimulatedAlps:
         self.decode = decode
         self.render = self.out is not None if render is None else bool(render)
         self.render_dpi = render_dpi
+        self.inks = inks        # SimulatedRibbons: this printer's own ribbons (None: the nominal)
         # results
         self.printed: list[PrintRecord] = []
         self.failed: list[PrintRecord] = []
@@ -245,6 +260,7 @@ class SimulatedAlps:
             "decode": switch,
             "render": switch,
             "render_dpi": _render_dpi,
+            "inks": _ribbons,
         })
         return cls(model or "alps-md5500", **kw)
 
@@ -514,7 +530,12 @@ class SimulatedAlps:
 
             dpi = _picture_dpi(record.decoded, self.render_dpi)
             try:
-                record.reflected = to_uint8(render_reflected(record.decoded, dpi))
+                if self.inks is not None:
+                    from .film_physics import render_reflected_physical
+
+                    record.reflected = to_uint8(render_reflected_physical(record.decoded, self.inks, dpi))
+                else:
+                    record.reflected = to_uint8(render_reflected(record.decoded, dpi))
                 record.film = to_uint8(render_film(record.decoded, dpi))
             except ValueError as exc:           # e.g. an ink without an optical model
                 record.reflected = record.film = None
