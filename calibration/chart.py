@@ -61,17 +61,22 @@ class Chart:
 
     def write(self, folder) -> None:
         """Write ``chart.png`` and ``chart.json`` into ``folder`` (created if needed), atomically."""
-        from PIL import Image
+        write_chart_files(folder, self.image, self.dpi, self.layout)
 
-        from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
 
-        folder = Path(folder)
-        folder.mkdir(parents=True, exist_ok=True)
-        buf = io.BytesIO()
-        Image.fromarray(np.ascontiguousarray(self.image), "RGBA").save(
-            buf, format="PNG", dpi=(self.dpi, self.dpi))
-        atomic_write_bytes(folder / "chart.png", buf.getvalue())
-        atomic_write_text(folder / "chart.json", json.dumps(self.layout, indent=1) + "\n")
+def write_chart_files(folder, image: np.ndarray, dpi: int, layout: dict) -> None:
+    """``chart.png`` (RGBA, its dpi recorded) and ``chart.json`` into ``folder`` (created if
+    needed), each atomically."""
+    from PIL import Image
+
+    from fab.exchange.atomic import atomic_write_bytes, atomic_write_text
+
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(image), "RGBA").save(buf, format="PNG", dpi=(dpi, dpi))
+    atomic_write_bytes(folder / "chart.png", buf.getvalue())
+    atomic_write_text(folder / "chart.json", json.dumps(layout, indent=1) + "\n")
 
 
 def colorchecker_srgb() -> tuple[list[str], np.ndarray]:
@@ -301,13 +306,26 @@ def validate_layout(layout: Any, origin: str = "layout") -> dict:
             raise fail(f"{where}: id must be an integer and name a string")
         if p["kind"] not in KINDS:
             raise fail(f"{where}: kind {p['kind']!r} is not one of {', '.join(KINDS)}")
-        c = p["srgb"]
-        if not (isinstance(c, list) and len(c) == 3 and all(_num(v) and 0 <= v <= 1 for v in c)):
-            raise fail(f"{where}: srgb must be three numbers in [0, 1]")
-        r = p["rect_mm"]
-        if not (isinstance(r, list) and len(r) == 4 and all(_num(v) for v in r)
-                and 0 <= r[0] < r[2] <= w and 0 <= r[1] < r[3] <= h):
-            raise fail(f"{where}: rect_mm must be [x0, y0, x1, y1] inside the {w:g} x {h:g} mm chart")
+        check_patch_look_and_place(p, where, w, h, fail)
+    check_ids_and_fiducials(layout, fail)
+    return layout
+
+
+def check_patch_look_and_place(p: dict, where: str, w: float, h: float, fail) -> None:
+    """A patch's ``srgb`` (three numbers in [0, 1]) and ``rect_mm`` (inside the w x h mm chart);
+    ``fail(message)`` makes the exception raised."""
+    c = p["srgb"]
+    if not (isinstance(c, list) and len(c) == 3 and all(_num(v) and 0 <= v <= 1 for v in c)):
+        raise fail(f"{where}: srgb must be three numbers in [0, 1]")
+    r = p["rect_mm"]
+    if not (isinstance(r, list) and len(r) == 4 and all(_num(v) for v in r)
+            and 0 <= r[0] < r[2] <= w and 0 <= r[1] < r[3] <= h):
+        raise fail(f"{where}: rect_mm must be [x0, y0, x1, y1] inside the {w:g} x {h:g} mm chart")
+
+
+def check_ids_and_fiducials(layout: dict, fail) -> None:
+    """Unique patch ids and at least 4 well-formed fiducial discs, one clearly the biggest."""
+    patches = layout["patches"]
     if len({p["id"] for p in patches}) != len(patches):
         raise fail("patch ids are not unique")
     fids = layout.get("fiducials")
@@ -322,11 +340,11 @@ def validate_layout(layout: Any, origin: str = "layout") -> dict:
     radii = sorted(f["radius_mm"] for f in fids)
     if radii[-1] < 1.2 * radii[-2]:
         raise fail("fiducials need one disc clearly bigger than the others (orientation)")
-    return layout
 
 
-def load_layout(path) -> dict:
-    """Read and validate ``chart.json``; :class:`LayoutError` naming the file on any problem."""
+def read_layout_json(path) -> Any:
+    """The JSON of a chart layout file; :class:`LayoutError` naming the file when it cannot be
+    read or is not JSON."""
     path = Path(path)
     try:
         text = path.read_text(encoding="utf-8")
@@ -335,7 +353,11 @@ def load_layout(path) -> dict:
     except UnicodeDecodeError:
         raise LayoutError(f"{path}: not a text (JSON) file") from None
     try:
-        data = json.loads(text)
+        return json.loads(text)
     except json.JSONDecodeError as e:
         raise LayoutError(f"{path}: not valid JSON: {e}") from None
-    return validate_layout(data, str(path))
+
+
+def load_layout(path) -> dict:
+    """Read and validate ``chart.json``; :class:`LayoutError` naming the file on any problem."""
+    return validate_layout(read_layout_json(path), str(path))

@@ -7,6 +7,7 @@ Sub-commands::
     multilayer calibrate apply calibration.toml --tile ID
     multilayer calibrate run --printer ID --tile ID --out DIR [--watch DIR] [--depths 0,1,2,4,8]
     multilayer calibrate colorchecker PHOTO [--corners "x,y;x,y;x,y;x,y"] [--json]
+    multilayer calibrate inks chart|print|fit|apply ...   (the printer's inks: commands.calibrate_inks)
 
 ``SCAN=N``: N is the number of tiles laid over the printed chart in that scan; the depth is
 ``N x tile.layer_spacing_mm`` (tile plus film). Exit codes: 0 done; 1 I/O or device failure;
@@ -95,6 +96,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "default: found in the photo")
     k.add_argument("--json", action="store_true", help="machine-readable output")
     k.set_defaults(func=run_colorchecker)
+    from commands import calibrate_inks
+
+    calibrate_inks.add_parser(sub)
     p.set_defaults(func=lambda args: (p.print_help(sys.stderr), 2)[1])
     return p
 

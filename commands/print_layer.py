@@ -91,6 +91,7 @@ def run(args: argparse.Namespace) -> int:
     from drivers.alps.plan import plan_layer
     from drivers.alps.send import print_deadline_s, send_job
     from drivers.jobs.operator import progress_bar
+    from drivers.raster.inks_file import describe_inks, measured_inks
     from drivers.transports import check_device
     from drivers.transports.errors import TransportError
     from drivers.transports.file import check_file_target
@@ -113,7 +114,8 @@ def run(args: argparse.Namespace) -> int:
         check_device(device)                           # bad addresses before planning
         if args.save_job:
             check_file_target(args.save_job, f"--save-job {args.save_job}")
-        plan = plan_layer(rgba, pitch, printer, tile, args.layer)
+        ink_model = measured_inks(printer)
+        plan = plan_layer(rgba, pitch, printer, tile, args.layer, ink_model=ink_model)
         data = plan.encode()
         if args.save_job:
             _save_job(args.save_job, data)
@@ -124,6 +126,7 @@ def run(args: argparse.Namespace) -> int:
     coverage = ", ".join(f"{ink} {100 * c:.1f}%" for ink, c in plan.coverage.items())
     say(f"{label} on {tile.id}: {len(inks)} passes ({' -> '.join(inks)}), {len(data) / 1e6:.2f} MB, "
         f"coverage {coverage}; about {printer.estimate_seconds(tile.id):.0f} s on {printer.id}")
+    say(describe_inks(printer))
     if args.save_job:
         say(f"job bytes written to {args.save_job}")
     started = time.monotonic()

@@ -36,7 +36,7 @@ from drivers.alps.job import AlpsJob, Pass
 from drivers.alps.opcodes import SELECT_CODE, TransferMode
 from drivers.raster import sheet
 from drivers.raster.halftone import halftone as do_halftone
-from drivers.raster.separation import separate_uint8
+from drivers.raster.separation import per_distinct_colour, separate_uint8
 
 __all__ = ["LayerPlan", "plan_layer", "pass_inks", "COLOUR_ORDER"]
 
@@ -99,6 +99,24 @@ def _check(printer: Any, inks: tuple[str, ...], mirror: bool) -> str:
     return "based-white"
 
 
+def _separation(rgba: np.ndarray, inks: tuple[str, ...], ink_model: Any,
+                coverage: dict[str, np.ndarray] | None) -> dict[str, np.ndarray]:
+    """Colour ink -> (H, W) float32 coverage: given, or separated by the measured or the
+    nominal inks."""
+    if coverage is not None:
+        missing = [i for i in inks if i not in coverage]
+        if missing:
+            raise ValueError(f"coverage given for {', '.join(coverage)}, the printer prints {', '.join(inks)}")
+        return {i: np.clip(np.asarray(coverage[i], np.float32), 0.0, 1.0) for i in inks}
+    if ink_model is None:
+        return separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
+    if tuple(ink_model.inks) != tuple(inks):
+        raise ValueError(f"the measured inks are {', '.join(ink_model.inks)}, the printer prints {', '.join(inks)}")
+    cov = per_distinct_colour(np.ascontiguousarray(rgba[..., :3]),
+                              lambda distinct: ink_model.separate(distinct / 255.0).astype(np.float32))
+    return {ink: cov[..., k] for k, ink in enumerate(inks)}
+
+
 def pass_inks(printer: Any, mirror: bool | None = None) -> list[str]:
     """The inks of a sheet's passes in print order (what :func:`plan_layer` will print).
 
@@ -114,7 +132,8 @@ def pass_inks(printer: Any, mirror: bool | None = None) -> list[str]:
 
 def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
                layer_index: int, *, mirror: bool | None = None,
-               halftone: str | None = None) -> LayerPlan:
+               halftone: str | None = None, ink_model: Any = None,
+               coverage: dict[str, np.ndarray] | None = None) -> LayerPlan:
     """Plan one layer image as one printed sheet.
 
     Parameters
@@ -132,6 +151,13 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
         Layer number (0 = front), printed in the label and used to seed the halftone.
     mirror, halftone : optional
         Override the profile's ``mirror`` / ``halftone``.
+    ink_model : drivers.raster.inks.InkModel, optional
+        The printer's measured inks (:func:`drivers.raster.inks_file.ink_model_for`): the
+        colour is separated by inverting them. None: the nominal ribbons of
+        :mod:`drivers.alps.film`.
+    coverage : dict colour ink -> (H, W) float, optional
+        Print exactly these coverages (in [0, 1], at the layer's pixels) instead of separating
+        the colour: the ink chart (:mod:`calibration.ink_chart`).
 
     Returns
     -------
@@ -154,7 +180,7 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
     tile_planes: dict[str, np.ndarray] = {}
     if inks and mask.any():
         # each distinct colour is separated once; the coverage is kept where there is ink
-        cov = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
+        cov = _separation(rgba, inks, ink_model, coverage)
         stack = np.where(ink[..., None], np.stack([cov[i] for i in inks], axis=-1),
                          np.float32(0))
         dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, pitch, valid=ink,

@@ -22,7 +22,7 @@ from fab.evaluate import composite_stack
 from fab.exchange.atomic import atomic_write_bytes
 from fab.preview import PAD, checkerboard, contact_sheet, over_background
 
-__all__ = ["printed_layer_rgba", "resample_printed", "resample_premultiplied", "write_dry_run_pictures",
+__all__ = ["printed_layer_rgba", "render_reflected_measured", "resample_printed", "resample_premultiplied", "write_dry_run_pictures",
            "default_dry_run_views", "THUMB_MAX", "TILE_THUMB_MAX"]
 
 #: Larger side of an assembled view's thumbnail on the sheet, and of a tile's, pixels.
@@ -31,7 +31,7 @@ TILE_THUMB_MAX = 128
 
 
 def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
-                       shape: tuple[int, int]) -> np.ndarray:
+                       shape: tuple[int, int], ink_model=None) -> np.ndarray:
     """What one printed sheet contributes to the stack, on the stack's pixel grid.
 
     Parameters
@@ -44,13 +44,16 @@ def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
         ``cols / W`` need not be integers.
     shape : (H, W)
         The stack's layer size, pixels.
+    ink_model : drivers.raster.inks.InkModel, optional
+        The printer's measured inks: the colour is theirs (:func:`render_reflected_measured`)
+        instead of the nominal ribbons'.
 
     Returns
     -------
     (H, W, 4) float32 in [0, 1]
         A: fraction of each pixel's area covered by any white underbase pass (``white`` or
         ``based-white``); on a sheet without white, by any ink. RGB: sRGB of the mean linear
-        colour of ``render_reflected(decoded, box=tile_box_dots)`` over the covered part of the
+        colour of ``render_reflected(decoded, box=tile_box_dots)`` (or of the measured inks) over the covered part of the
         pixel (area-weighted, i.e. un-premultiplied); 0 where A is 0.
     """
     r0, c0, rows, cols = (int(v) for v in tile_box_dots)
@@ -64,7 +67,50 @@ def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
     mask = np.zeros((rows, cols), bool)
     for p in passes:
         mask |= np.asarray(p.plane[r0:r0 + rows, c0:c0 + cols], bool)
-    return resample_printed(render_reflected(decoded, box=(r0, c0, rows, cols)), mask, shape)
+    box = (r0, c0, rows, cols)
+    rgb = render_reflected(decoded, box=box) if ink_model is None else render_reflected_measured(decoded, ink_model, box)
+    return resample_printed(rgb, mask, shape)
+
+
+#: Side of the square of dots over which the measured-ink picture takes each ink's coverage.
+INK_WINDOW_DOTS = 4
+
+
+def render_reflected_measured(decoded, ink_model, box: tuple[int, int, int, int]) -> np.ndarray:
+    """The print seen from the viewer's side under measured inks, dot by dot.
+
+    A halftone model (:class:`drivers.raster.inks.InkModel`) gives the colour of an area of
+    dots, not of one dot: each ink's coverage is taken over a :data:`INK_WINDOW_DOTS` square
+    around every dot (a box filter of its plane), and the model gives that area's colour; the
+    bare underbase is the model's white, clear film the nominal white card.
+
+    Returns
+    -------
+    (rows, cols, 3) float32 sRGB in [0, 1]
+    """
+    from scipy.ndimage import uniform_filter
+
+    from drivers.alps.film import WHITE_REFLECTANCE
+
+    r0, c0, rows, cols = box
+    planes = {p.ink: p for p in decoded.passes}
+    cov = np.zeros((rows, cols, ink_model.n_inks), np.float32)
+    for k, ink in enumerate(ink_model.inks):
+        if ink in planes:
+            dots = np.asarray(planes[ink].plane[r0:r0 + rows, c0:c0 + cols], np.float32)
+            cov[..., k] = uniform_filter(dots, INK_WINDOW_DOTS, mode="nearest")
+    white = np.zeros((rows, cols), bool)
+    for p in decoded.passes:
+        if p.ink in WHITE_INKS:
+            white |= np.asarray(p.plane[r0:r0 + rows, c0:c0 + cols], bool)
+    light = np.empty((rows, cols, 3), np.float32)
+    for top in range(0, rows, 256):   # the model in strips (it works in float64)
+        part = cov[top:top + 256]
+        light[top:top + 256] = ink_model.reflectance(part)
+    if not white.all():
+        # off the underbase the ink lies on clear film over the nominal white card
+        light[~white] *= np.float32(WHITE_REFLECTANCE) / ink_model.white().astype(np.float32)
+    return np.asarray(linear_to_srgb(light), np.float32)
 
 
 def resample_printed(rgb: np.ndarray, coverage: np.ndarray, shape: tuple[int, int]) -> np.ndarray:

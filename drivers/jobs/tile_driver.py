@@ -226,8 +226,10 @@ class AlpsTileDriver:
         self.poll_s = float(poll_s if poll_s is not None else (0.005 if self.simulated else 0.5))
         self.needs_hands = not (self.simulated or self.device.startswith("file://"))
         from drivers.alps.plan import pass_inks
+        from drivers.raster.inks_file import measured_inks
 
         self._inks = pass_inks(printer)
+        self.ink_model = measured_inks(printer)   # None: the nominal ribbons
 
     # ------------------------------------------------------------------ planning
     def inks(self, index: int) -> list[str]:
@@ -244,7 +246,7 @@ class AlpsTileDriver:
         if not 0 <= index < self.n_tiles:
             raise ValueError(f"no tile {index}: the stack has {self.n_tiles} layers")
         plan = plan_layer(self.stack.images[index], self.stack.pixel_pitch_mm, self.printer,
-                          self.tile, index)
+                          self.tile, index, ink_model=self.ink_model)
         data = plan.encode()
         inks = [p.ink for p in plan.job.passes]
         coverage = ", ".join(f"{ink} {100 * c:.1f}%" for ink, c in plan.coverage.items())
@@ -291,7 +293,8 @@ class AlpsTileDriver:
         """The decoded sheet's tile box on the stack's grid (:func:`printed_layer_rgba`)."""
         from drivers.jobs.dryrun import printed_layer_rgba
 
-        return printed_layer_rgba(self.decoded(prepared), prepared.tile_box_dots, shape)
+        return printed_layer_rgba(self.decoded(prepared), prepared.tile_box_dots, shape,
+                                  ink_model=self.ink_model)
 
     # ------------------------------------------------------------------ the operator
     def _film(self) -> str:

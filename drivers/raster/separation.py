@@ -34,7 +34,7 @@ import numpy as np
 
 from fab.colour import srgb_to_linear
 
-__all__ = ["separate", "separate_uint8", "BLOCK_DYES", "expected_reflectance"]
+__all__ = ["separate", "separate_uint8", "per_distinct_colour", "BLOCK_DYES", "expected_reflectance"]
 
 RGB = tuple[float, float, float]
 
@@ -160,9 +160,31 @@ def separate_uint8(rgb: np.ndarray, inks: Sequence[str] = _CMY,
     -------
     dict ink -> (...) float32 coverage in [0, 1], keyed in the order of ``inks``.
     """
+    def solve(distinct: np.ndarray) -> np.ndarray:
+        cov = separate(distinct / 255.0, inks, transmittance, base, gcr, iterations)
+        return np.stack([cov[ink] for ink in inks], axis=-1)
+
+    cov = per_distinct_colour(rgb, solve)
+    return {ink: cov[..., k] for k, ink in enumerate(inks)}
+
+
+def per_distinct_colour(rgb: np.ndarray, solve) -> np.ndarray:
+    """``solve`` evaluated once per distinct 8-bit colour and gathered back to the pixels.
+
+    Parameters
+    ----------
+    rgb : (..., 3) uint8
+    solve : callable (k, 3) uint8 -> (k, n) float
+        A per-colour function (each result depends on its colour alone).
+
+    Returns
+    -------
+    (..., n)
+        ``solve`` of every pixel's colour, bit for bit.
+    """
     rgb = np.asarray(rgb)
     if rgb.dtype != np.uint8 or rgb.shape[-1:] != (3,):
-        raise ValueError(f"separate_uint8 takes (..., 3) uint8 colour, got {rgb.shape} {rgb.dtype}")
+        raise ValueError(f"the separation takes (..., 3) uint8 colour, got {rgb.shape} {rgb.dtype}")
     flat = rgb.reshape(-1, 3)
     code = (flat[:, 0].astype(np.int32) << 16) | (flat[:, 1].astype(np.int32) << 8) | flat[:, 2]
     present = np.zeros(1 << 24, bool)
@@ -170,7 +192,6 @@ def separate_uint8(rgb: np.ndarray, inks: Sequence[str] = _CMY,
     colours = np.flatnonzero(present).astype(np.int32)           # sorted distinct codes
     slot = np.empty(1 << 24, np.int32)
     slot[colours] = np.arange(colours.size, dtype=np.int32)
-    distinct = np.stack([colours >> 16, (colours >> 8) & 0xFF, colours & 0xFF], axis=1)
-    cov = separate(distinct.astype(np.uint8) / 255.0, inks, transmittance, base, gcr, iterations)
-    where = slot[code]
-    return {ink: cov[ink][where].reshape(rgb.shape[:-1]) for ink in inks}
+    distinct = np.stack([colours >> 16, (colours >> 8) & 0xFF, colours & 0xFF], axis=1).astype(np.uint8)
+    out = np.asarray(solve(distinct))
+    return out[slot[code]].reshape(rgb.shape[:-1] + out.shape[1:])

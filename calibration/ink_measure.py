@@ -1,0 +1,145 @@
+"""Reading a scan of the printed ink chart: the patches' reflectance, and whether the scan can
+be trusted.
+
+As the airlight routine reads its scans (:mod:`calibration.scans`, :mod:`calibration.detect`,
+:mod:`calibration.sample`): PNG or TIFF, sRGB, any dpi from 150; the chart found by its
+fiducials in any position, rotated or mirrored; each patch's robust mean in linear light; the
+light's unevenness measured on the white gutters and divided out, keeping the scan's level (the
+scanner's white is 1, so the values are reflectances).
+
+Then the checks that this scan is a usable scan *of this chart*, each one line naming the scan:
+
+* ``scan`` problems of :func:`calibration.scans.check_scan` (chart partly outside the frame,
+  too small, clipped channels, blur);
+* *exposure*: the white underbase must read between :data:`DARKEST_WHITE` and
+  :data:`BRIGHTEST_WHITE` (a very dark or a saturated scan);
+* *another chart*: the repeats of each Neugebauer primary must agree with each other far better
+  than the primaries differ, the bare underbase must be the brightest primary and every ink must
+  darken the channel it absorbs. An airlight chart or another ink chart (same fiducials, other
+  patches) fails this.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .errors import ScanError
+
+__all__ = ["InkScan", "measure_ink_scan", "chart_problems", "DARKEST_WHITE", "BRIGHTEST_WHITE"]
+
+#: The white underbase's linear level must lie in this range (0.15: a scan far too dark; 0.995:
+#: clipped, the scanner saturated).
+DARKEST_WHITE = 0.15
+BRIGHTEST_WHITE = 0.995
+#: Largest spread of a primary's repeats, as a fraction of the smallest difference between two
+#: primaries' means (linear, the channel that separates them best).
+MAX_REPEAT_SPREAD = 0.35
+
+
+@dataclass
+class InkScan:
+    """One scan of the ink chart, measured.
+
+    Attributes
+    ----------
+    means : (N, 3) float
+        Linear reflectance of every patch (layout order), flat-fielded.
+    located : calibration.detect.Located
+    white : (3,) float
+        The underbase's level.
+    problems : list of str
+        What :func:`calibration.scans.check_scan` found (warnings unless refused by the caller).
+    """
+
+    means: np.ndarray
+    located: object
+    white: np.ndarray
+    problems: list[str]
+
+
+def _primary_codes(layout: dict) -> np.ndarray:
+    inks = layout["inks"]
+    codes = np.full(len(layout["patches"]), -1)
+    for i, p in enumerate(layout["patches"]):
+        c = [p["coverage"][ink] for ink in inks]
+        if p["role"] == "primary" and all(v in (0.0, 1.0) for v in c):
+            codes[i] = int(sum(int(v) << k for k, v in enumerate(c)))
+    return codes
+
+
+def chart_problems(means: np.ndarray, layout: dict) -> list[str]:
+    """Why these patch means cannot be this ink chart's (empty when they can): see the module
+    docstring's *another chart* check."""
+    codes = _primary_codes(layout)
+    n = len(layout["inks"])
+    groups = [means[codes == p] for p in range(2 ** n)]
+    if any(len(g) == 0 or not np.isfinite(g).all() for g in groups):
+        return ["a Neugebauer primary's patches could not be read"]
+    centre = np.array([np.median(g, axis=0) for g in groups])
+    spread = max(float(np.max(np.abs(g - c))) for g, c in zip(groups, centre))
+    gaps = [float(np.max(np.abs(centre[a] - centre[b]))) for a in range(2 ** n) for b in range(a)]
+    problems = []
+    if spread > MAX_REPEAT_SPREAD * min(gaps):
+        problems.append(f"the repeats of one primary differ by {spread:.3f} while two primaries differ by only "
+                        f"{min(gaps):.3f}: the patches are not where this chart puts them (another chart?)")
+    if int(np.argmax(centre.sum(axis=1))) != 0:
+        problems.append("the bare underbase is not the brightest patch (another chart?)")
+    for k in range(n):
+        solid = centre[1 << k]
+        if np.min(solid / np.maximum(centre[0], 1e-9)) > 0.7:
+            problems.append(f"solid {layout['inks'][k]} absorbs no channel (another chart, or that ribbon "
+                            "did not print?)")
+    return problems
+
+
+def measure_ink_scan(scan_or_path, layout: dict, *, source: str | None = None) -> InkScan:
+    """Measure one scan of the printed ink chart (module docstring).
+
+    Parameters
+    ----------
+    scan_or_path : path or (H, W, 3) float array (sRGB in [0, 1])
+    layout : dict
+        The chart's validated layout.
+    source : str, optional
+        Names the scan in messages (default: the path).
+
+    Raises
+    ------
+    ScanError
+        Unreadable, no chart found, part of the chart missing, too dark or saturated, another
+        chart: one line naming the scan.
+    """
+    from .detect import locate_chart
+    from .flatfield import flat_field, white_samples
+    from .sample import sample_patches
+    from .scans import check_scan, read_scan
+
+    if isinstance(scan_or_path, (str, Path)):
+        source = source or str(scan_or_path)
+        scan = read_scan(Path(scan_or_path))
+    else:
+        source = source or "scan"
+        scan = np.asarray(scan_or_path, np.float32)
+    located = locate_chart(scan, layout, source=source)
+    problems = check_scan(scan, located, layout)
+    means, _ = sample_patches(scan, located, layout)
+    seen = np.isfinite(means).all(axis=1)
+    if seen.mean() < 0.9:
+        raise ScanError(f"{source}: only {int(seen.sum())} of {len(seen)} patches are in the scan: scan the "
+                        "whole chart")
+    corrected, _, white = flat_field(means, layout, white_samples(scan, located, layout))
+    if not np.isfinite(white).all():
+        raise ScanError(f"{source}: the white between the patches cannot be measured")
+    if white.min() < DARKEST_WHITE:
+        raise ScanError(f"{source}: the scan is far too dark (the white underbase reads {white.max():.3f} of "
+                        "the scanner's white): rescan with the film on a white backing, exposure automatic")
+    if white.max() > BRIGHTEST_WHITE:
+        raise ScanError(f"{source}: the scan is saturated (the white underbase reads {white.max():.3f}, clipped): "
+                        "rescan with a lower exposure")
+    wrong = chart_problems(corrected, layout)
+    if wrong:
+        raise ScanError(f"{source}: " + "; ".join(wrong))
+    return InkScan(corrected, located, white, problems)
