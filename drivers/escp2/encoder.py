@@ -6,9 +6,10 @@ module decides which, in which order, with which values:
 1. (pre-init) ``ESC @``; remote mode ``LD``, ``SN``, ``FP`` and exit; ``ESC(G``; ``ESC(U``
    5-byte form (page, vertical, horizontal divisors, base 1440); ``(K``; ``(i``; ``ESC U``;
    ``(s``; ``(e``; ``(C``; ``(c``; ``(S``; ``(D``;
-2. the raster, pass by pass (the weave below). A pass with no dot in any plane is skipped.
-   Before the first printed pass ``ESC(V`` sets the absolute vertical position, before each
-   later one ``ESC(v`` moves down relatively. In a pass, every plane with a dot gets ``ESC($``
+2. the raster, pass by pass (the weave below), made band by band (below). A pass with no dot
+   in any plane is skipped. Before the first printed pass ``ESC(V`` sets the absolute vertical
+   position, before each later one ``ESC(v`` moves down relatively (from the last printed pass,
+   in an earlier band or this one). In a pass, every plane with a dot gets ``ESC($``
    (absolute horizontal position of its first inked column) and ``ESC i color 01 bits bytes16
    lines16`` + the rows PackBits-encoded one by one and concatenated + CR. The raster spans the
    pass's inked columns only (a tight column range). White goes before the colour planes when
@@ -32,6 +33,21 @@ Gutenprint drives Epson heads:
   Every row is printed by one nozzle, in one pass (no overlap, so a weak nozzle shows as a
   faint row where the printer's own weave would spread it).
 
+**Bands of rows** (of the planes; not the ``ESC i`` bands above). ``Escp2Job.planes`` holds
+whole arrays, or :class:`PlaneBands`: the job's inks, the planes' shape and a callable
+``planes_for(r0, r1)`` that makes rows ``r0:r1`` of every plane. The raster is made from one
+band at a time, top to bottom (:func:`band_windows`: ``band_rows`` rows, rounded up under
+interleaving to whole groups of ``s * band_lines`` rows, so that no pass spans two bands;
+whole planes are one band). The vertical position of the last printed pass is carried from
+band to band, so the stream is byte for byte that of the whole planes while memory holds one
+band of planes. The inks and the shape are checked before the header; each band's inks, shape
+and dot values when it is made, with the messages whole planes get.
+
+:func:`encode_job` returns the stream; :func:`iter_job` yields it in chunks (the header, one
+chunk per band, the trailer). :func:`job_header`, :func:`iter_raster` and :func:`job_trailer`
+are those three parts, for a caller that knows the job's inks, and so the ``(K`` colour mode,
+only once the raster is made (the flatbed driver's job has the inks that print a dot).
+
 Units and positions (the decoder agrees):
 
 - ``ESC(U``: vertical divisor = 1440 / dpi_y, horizontal divisor = 1440 / dpi_x, page divisor
@@ -52,10 +68,13 @@ on real Epson engines).
 
 from __future__ import annotations
 
+import itertools
 import math
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from drivers.alps.packbits import packbits_encode
 
@@ -63,7 +82,8 @@ from .opcodes import (BASE_UNIT, COLOR_CODES, COMPRESSION_PACKBITS, INK_ORDER, M
                       MICROWEAVE_ON, RASTER_UNIT, VARIABLE_DOT_SIZES, WHITE, command_bytes,
                       remote_block, remote_bytes)
 
-__all__ = ["Escp2Job", "encode_job", "job_summary", "pack_rows", "valid_dpis", "WEAVES"]
+__all__ = ["Escp2Job", "PlaneBands", "band_windows", "encode_job", "iter_job", "job_header",
+           "iter_raster", "job_trailer", "job_summary", "pack_rows", "valid_dpis", "WEAVES"]
 
 _U32 = 0xFFFFFFFF
 #: The weave forms (see the module docstring).
@@ -76,6 +96,32 @@ def valid_dpis() -> tuple[int, ...]:
                  if BASE_UNIT % d == 0 and RASTER_UNIT // d <= 0xFF and RASTER_UNIT % d == 0)
 
 
+@dataclass(frozen=True)
+class PlaneBands:
+    """A job's planes made band by band, so that no whole plane is ever in memory.
+
+    Attributes
+    ----------
+    inks : tuple of str
+        The job's inks, as the keys of whole planes would be: they set the ``(K`` colour mode,
+        the colour bytes checked before the header and the order of the planes in a pass.
+    shape : (int, int)
+        (rows, cols) of the whole planes, dots.
+    planes_for : callable (r0, r1) -> mapping of str to ndarray
+        Rows ``r0:r1`` of the planes: ink -> (r1 - r0, cols) integer dot values in
+        0..2**bits-1. An ink left out has no dot in these rows. Called once per band, top to
+        bottom, with the rows of :func:`band_windows`.
+    band_rows : int
+        Rows per band (the last one may hold fewer); under interleaving rounded up to whole
+        groups of ``s * band_lines`` rows.
+    """
+
+    inks: tuple[str, ...]
+    shape: tuple[int, int]
+    planes_for: Callable[[int, int], Mapping[str, np.ndarray]]
+    band_rows: int
+
+
 @dataclass
 class Escp2Job:
     """One page (one tile) of ESC/P2 raster.
@@ -84,9 +130,10 @@ class Escp2Job:
     ----------
     dpi_x, dpi_y : int
         Resolution; each must divide 1440 (the ``ESC(U`` base) and be >= 60 (``(D`` pitch byte).
-    planes : dict of str to ndarray
+    planes : dict of str to ndarray, or PlaneBands
         Ink name -> (rows, cols) integer dot values in 0..2**bits-1, all the same shape; row 0
-        is the top of the printed area, col 0 its left.
+        is the top of the printed area, col 0 its left. Or the same planes band by band
+        (:class:`PlaneBands`).
     bits : int
         1 (on/off) or 2 (variable dot: 1..3 small/medium/large).
     white_code : int or None
@@ -127,7 +174,7 @@ class Escp2Job:
 
     dpi_x: int
     dpi_y: int
-    planes: dict[str, np.ndarray]
+    planes: dict[str, np.ndarray] | PlaneBands
     bits: int = 2
     white_code: int | None = None
     top_dots: int = 0
@@ -149,7 +196,16 @@ class Escp2Job:
     @property
     def shape(self) -> tuple[int, int]:
         """(rows, cols) of the planes."""
+        if isinstance(self.planes, PlaneBands):
+            return tuple(self.planes.shape)  # type: ignore[return-value]
         return tuple(np.shape(next(iter(self.planes.values()))))  # type: ignore[return-value]
+
+    @property
+    def inks(self) -> tuple[str, ...]:
+        """The job's inks: the keys of the whole planes, or :attr:`PlaneBands.inks`."""
+        if isinstance(self.planes, PlaneBands):
+            return tuple(self.planes.inks)
+        return tuple(self.planes)
 
     def page_size(self) -> tuple[int, int]:
         """(page_length_dots, page_width_dots)."""
@@ -178,7 +234,7 @@ def _is_int(v) -> bool:
 def _codes(job: Escp2Job) -> dict[str, int]:
     """Ink name -> colour byte of the job's inks, checked."""
     codes = {}
-    for ink in job.planes:
+    for ink in job.inks:
         if ink == WHITE:
             if job.white_code is None:
                 raise ValueError("a 'white' plane needs white_code (the ESC i colour byte of the "
@@ -198,8 +254,41 @@ def _codes(job: Escp2Job) -> dict[str, int]:
     return codes
 
 
-def _check(job: Escp2Job) -> dict[str, np.ndarray]:
-    """Validate the job; return its planes as uint8 arrays."""
+def _integer_plane(ink: str, plane: ArrayLike) -> np.ndarray:
+    """``plane`` as an array, checked to be 2-D and of integers (or bools)."""
+    a = np.asarray(plane)
+    if a.ndim != 2 or not (np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
+        raise ValueError(f"plane {ink!r}: expected a 2-D integer array, got {a.dtype} {a.shape}")
+    return a
+
+
+def _check_planes_layout(job: Escp2Job) -> None:
+    """The inks and shapes of the planes (what the header needs), not their dot values."""
+    if not job.inks:
+        raise ValueError("a job needs at least one plane")
+    if isinstance(job.planes, PlaneBands):
+        bands = job.planes
+        if len(bands.shape) != 2 or not all(_is_int(v) and v >= 0 for v in bands.shape):
+            raise ValueError(f"PlaneBands.shape must be (rows, cols) of integers >= 0, got "
+                             f"{bands.shape!r}")
+        if not _is_int(bands.band_rows) or bands.band_rows < 1:
+            raise ValueError(f"PlaneBands.band_rows must be an integer >= 1, got "
+                             f"{bands.band_rows!r}")
+        return
+    shape = None
+    for ink, plane in job.planes.items():
+        a = _integer_plane(ink, plane)
+        if shape is None:
+            shape = a.shape
+        elif a.shape != shape:
+            raise ValueError(f"plane {ink!r} has shape {a.shape}, the others {shape}: all planes "
+                             "must be the same shape")
+
+
+def _check(job: Escp2Job) -> dict[str, int]:
+    """Validate the job but for the planes' dot values (checked band by band,
+    :func:`_band_planes`); return its colour bytes (:func:`_codes`)."""
+    codes = _codes(job)
     dpis = valid_dpis()
     for name in ("dpi_x", "dpi_y"):
         v = getattr(job, name)
@@ -208,24 +297,7 @@ def _check(job: Escp2Job) -> dict[str, np.ndarray]:
                              f"{dpis[0]}: one of {', '.join(map(str, dpis))}; got {v!r}")
     if job.bits not in (1, 2):
         raise ValueError(f"bits must be 1 (on/off) or 2 (variable dot), got {job.bits!r}")
-    if not job.planes:
-        raise ValueError("a job needs at least one plane")
-    top = 2 ** job.bits - 1
-    planes, shape = {}, None
-    for ink, plane in job.planes.items():
-        a = np.asarray(plane)
-        if a.ndim != 2 or not (np.issubdtype(a.dtype, np.integer) or a.dtype == bool):
-            raise ValueError(f"plane {ink!r}: expected a 2-D integer array, got {a.dtype} "
-                             f"{a.shape}")
-        if shape is None:
-            shape = a.shape
-        elif a.shape != shape:
-            raise ValueError(f"plane {ink!r} has shape {a.shape}, the others {shape}: all planes "
-                             "must be the same shape")
-        if a.size and (a.min() < 0 or a.max() > top):
-            raise ValueError(f"plane {ink!r}: values must be 0..{top} for bits={job.bits}, got "
-                             f"{a.min()}..{a.max()}")
-        planes[ink] = a.astype(np.uint8)
+    _check_planes_layout(job)
     for name in ("top_dots", "left_dots"):
         v = getattr(job, name)
         if not _is_int(v) or v < 0:
@@ -240,7 +312,7 @@ def _check(job: Escp2Job) -> dict[str, np.ndarray]:
         raise ValueError(f"2-bit (variable) dots need a variable-dot size in (e: one of "
                          f"{', '.join(f'0x{v:02X}' for v in VARIABLE_DOT_SIZES)} (Gutenprint's "
                          f"values), got 0x{size:02X}")
-    rows, cols = shape
+    rows, cols = job.shape
     length, width = job.page_size()
     if length < job.top_dots + rows or width < job.left_dots + cols:
         raise ValueError(f"page {length} x {width} dots (length x width) is smaller than the "
@@ -252,6 +324,44 @@ def _check(job: Escp2Job) -> dict[str, np.ndarray]:
     page_scale = math.lcm(job.dpi_x, job.dpi_y)
     if max(length * page_scale // job.dpi_y, width * page_scale // job.dpi_x) > _U32:
         raise ValueError("page too large for 32-bit page units")
+    return codes
+
+
+def _band_planes(job: Escp2Job, band: Mapping[str, np.ndarray],
+                 rows: tuple[int, int]) -> dict[str, np.ndarray]:
+    """Check one band's planes as whole planes are checked (inks, shape, dot values).
+
+    Parameters
+    ----------
+    job : Escp2Job
+    band : mapping of str to (r1 - r0, cols) integer array
+        What ``planes_for(r0, r1)`` gave.
+    rows : (r0, r1)
+        The band's rows of the whole planes.
+
+    Returns
+    -------
+    dict of str to (r1 - r0, cols) uint8
+        The band's planes, in the order of ``job.inks`` (inks the band left out: none).
+    """
+    expected = (rows[1] - rows[0], job.shape[1])
+    top = 2 ** job.bits - 1
+    unlisted = [ink for ink in band if ink not in job.inks]
+    if unlisted:
+        raise ValueError(f"rows {rows[0]}:{rows[1]} have a plane {unlisted[0]!r} the job does not "
+                         f"list (its inks: {', '.join(job.inks)})")
+    planes = {}
+    for ink in job.inks:
+        if ink not in band:
+            continue
+        a = _integer_plane(ink, band[ink])
+        if a.shape != expected:
+            raise ValueError(f"plane {ink!r} has shape {a.shape} in rows {rows[0]}:{rows[1]}, "
+                             f"expected {expected}: a band holds its rows of every plane")
+        if a.size and (a.min() < 0 or a.max() > top):
+            raise ValueError(f"plane {ink!r}: values must be 0..{top} for bits={job.bits}, got "
+                             f"{a.min()}..{a.max()}")
+        planes[ink] = a.astype(np.uint8, copy=False)
     return planes
 
 
@@ -293,9 +403,10 @@ def pack_rows(values: np.ndarray, bits: int) -> np.ndarray:
     return np.packbits(b, axis=1)
 
 
-def _band_raster(color: int, band: np.ndarray, bits: int, x0: int, x1: int) -> bytes:
-    """ESC i command + data + CR of columns ``x0:x1`` (its inked ones) of one plane's band."""
-    packed = pack_rows(band[:, x0:x1], bits)
+def _esc_i(color: int, rows: np.ndarray, bits: int, x0: int, x1: int) -> bytes:
+    """ESC i command + data + CR of columns ``x0:x1`` (its inked ones) of one plane's rows of a
+    pass."""
+    packed = pack_rows(rows[:, x0:x1], bits)
     data = b"".join(packbits_encode(row.tobytes()) for row in packed)
     nbytes, lines = packed.shape[1], packed.shape[0]
     return (command_bytes("raster", color, COMPRESSION_PACKBITS, bits, nbytes, lines,
@@ -318,69 +429,112 @@ class _InkedColumns:
 
 
 def _order(job: Escp2Job) -> list[str]:
-    colours = [ink for ink in INK_ORDER if ink in job.planes]
-    white = [WHITE] if WHITE in job.planes else []
+    colours = [ink for ink in INK_ORDER if ink in job.inks]
+    white = [WHITE] if WHITE in job.inks else []
     return white + colours if job.white_first else colours + white
 
 
-def _passes(job: Escp2Job) -> list[slice]:
-    """The rows of each pass, top to bottom: one row each under printer weave; under
-    interleaving, rows ``k, k + s, ...`` of each group of ``s * band_lines`` rows."""
-    rows, s = job.shape[0], job.row_pitch()
+def _pass_group(job: Escp2Job) -> int:
+    """Rows in a group of passes (which print these rows and no others): 1 under printer weave,
+    ``s * band_lines`` under interleaving."""
+    return 1 if job.weave == "printer" else job.row_pitch() * job.band_lines
+
+
+def band_windows(job: Escp2Job) -> list[tuple[int, int]]:
+    """The rows ``(r0, r1)`` of each band of the raster, top to bottom.
+
+    Bands hold ``band_rows`` rows (:class:`PlaneBands`; whole planes are one band) rounded up to
+    whole groups of passes (:func:`_pass_group`), so every pass lies in one band; the last band
+    holds the rows left. Needs a checked job.
+    """
+    rows = job.shape[0]
+    wanted = job.planes.band_rows if isinstance(job.planes, PlaneBands) else max(rows, 1)
+    group = _pass_group(job)
+    step = -(-wanted // group) * group
+    return [(r0, min(r0 + step, rows)) for r0 in range(0, rows, step)]
+
+
+def _passes(job: Escp2Job, rows: int) -> list[slice]:
+    """The rows of each pass of a band of ``rows`` rows that starts a group, top to bottom: one
+    row each under printer weave; under interleaving, rows ``k, k + s, ...`` of each group of
+    ``s * band_lines`` rows."""
     if job.weave == "printer":
         return [slice(r, r + 1) for r in range(rows)]
-    group = s * job.band_lines
+    s, group = job.row_pitch(), _pass_group(job)
     return [slice(g + k, min(g + group, rows), s)
             for g in range(0, rows, group) for k in range(s) if g + k < rows]
 
 
-def _raster(job: Escp2Job, planes: dict[str, np.ndarray], codes: dict[str, int]) -> list[bytes]:
+def _whole_planes_as_bands(job: Escp2Job) -> PlaneBands:
+    """The job's planes as :class:`PlaneBands` (whole planes: views of their rows)."""
+    if isinstance(job.planes, PlaneBands):
+        return job.planes
+    whole = {ink: np.asarray(plane) for ink, plane in job.planes.items()}
+    return PlaneBands(tuple(whole), job.shape,
+                      lambda r0, r1: {ink: plane[r0:r1] for ink, plane in whole.items()},
+                      max(job.shape[0], 1))
+
+
+def _raster(job: Escp2Job, codes: dict[str, int]) -> Iterator[bytes]:
+    """The raster, one chunk per band (:func:`band_windows`), of a checked job; no band's planes
+    are referenced once its chunk is made."""
+    order, bands = _order(job), _whole_planes_as_bands(job)
+    y = None                            # dots below the page top of the last printed pass
+    for r0, r1 in band_windows(job):
+        planes = _band_planes(job, bands.planes_for(r0, r1), (r0, r1))
+        chunk, y = _band_raster(job, codes, order, planes, (r0, r1), y)
+        del planes                      # before the next band is made
+        yield chunk
+
+
+def _band_raster(job: Escp2Job, codes: dict[str, int], order: list[str],
+                 planes: dict[str, np.ndarray], rows: tuple[int, int],
+                 y: int | None) -> tuple[bytes, int | None]:
+    """The passes of one band: ``ESC(V``/``ESC(v`` to each pass that prints, then its planes.
+
+    Parameters
+    ----------
+    job, codes, order
+        The checked job, its colour bytes, its inks in pass order (:func:`_order`).
+    planes : dict of str to (r1 - r0, cols) uint8
+        The band's planes (inks without a dot may be missing).
+    rows : (r0, r1)
+        The band's rows of the whole planes; r0 starts a pass group (:func:`band_windows`).
+    y : int or None
+        Dots below the page top of the last pass printed before the band (None: none yet).
+
+    Returns
+    -------
+    chunk : bytes
+    y : int or None
+        The same after the band.
+    """
+    columns = {ink: _InkedColumns(planes[ink]) for ink in order if ink in planes}
     out: list[bytes] = []
-    order = _order(job)
-    columns = {ink: _InkedColumns(planes[ink]) for ink in order}
-    y = None
-    for rows in _passes(job):
-        inked = [ink for ink in order if columns[ink].any[rows].any()]
+    for pass_rows in _passes(job, rows[1] - rows[0]):
+        inked = [ink for ink, ink_columns in columns.items() if ink_columns.any[pass_rows].any()]
         if not inked:
             continue                                  # skipped: the next move covers it
-        target = job.top_dots + rows.start
+        target = job.top_dots + rows[0] + pass_rows.start
         if y is None:
             out.append(command_bytes("vertical_absolute", target))
         else:
             out.append(command_bytes("vertical_relative", target - y))
         y = target
         for ink in inked:
-            x0, x1 = columns[ink].span(rows)
+            x0, x1 = columns[ink].span(pass_rows)
             out.append(command_bytes("horizontal_absolute", job.left_dots + x0))
-            out.append(_band_raster(codes[ink], planes[ink][rows], job.bits, x0, x1))
-    return out
+            out.append(_esc_i(codes[ink], planes[ink][pass_rows], job.bits, x0, x1))
+    return b"".join(out), y
 
 
-def encode_job(job: Escp2Job) -> bytes:
-    """Serialise one page to ESC/P2 bytes (see the module docstring for the exact stream).
-
-    Parameters
-    ----------
-    job : Escp2Job
-
-    Returns
-    -------
-    bytes
-
-    Raises
-    ------
-    ValueError
-        Unknown ink, white without (or with a colliding) ``white_code``, values out of range for
-        ``bits``, mismatched shapes, a dpi that does not divide 1440, bad offsets or sizes, an
-        unknown weave or a nozzle pitch that does not fit it, a dot size 2-bit dots cannot use.
-    """
-    codes = _codes(job)
-    planes = _check(job)
+def _header(job: Escp2Job) -> bytes:
+    """Everything before the raster; a checked job."""
     length, width = job.page_size()
     page_dpi = math.lcm(job.dpi_x, job.dpi_y)
     length_pu = length * (page_dpi // job.dpi_y)
     width_pu = width * (page_dpi // job.dpi_x)
-    grey = set(job.planes) <= {"black", "light-black"}
+    grey = set(job.inks) <= {"black", "light-black"}
     out = [command_bytes("pre_init")] if job.pre_init else []
     out.append(command_bytes("reset"))
     if job.remote:
@@ -402,15 +556,79 @@ def encode_job(job: Escp2Job) -> bytes:
         command_bytes("raster_resolution", RASTER_UNIT,
                       RASTER_UNIT * job.row_pitch() // job.dpi_y, RASTER_UNIT // job.dpi_x),
     ]
-    out += _raster(job, planes, codes)
-    out += [command_bytes("ff"), command_bytes("reset")]
+    return b"".join(out)
+
+
+def job_header(job: Escp2Job) -> bytes:
+    """The stream before the raster: pre-init, reset, remote setup and the setup commands.
+
+    Raises
+    ------
+    ValueError
+        As :func:`encode_job`, for everything but the planes' dot values.
+    """
+    _check(job)
+    return _header(job)
+
+
+def iter_raster(job: Escp2Job) -> Iterator[bytes]:
+    """The raster of the job, one chunk per band (:func:`band_windows`), each band of planes
+    made (``PlaneBands.planes_for``) and checked only when its chunk is asked for.
+
+    Raises
+    ------
+    ValueError
+        As :func:`encode_job`: the job's settings at the call, a band's planes when it is made.
+    """
+    return _raster(job, _check(job))
+
+
+def job_trailer(job: Escp2Job) -> bytes:
+    """The stream after the raster: ``FF``, ``ESC @`` and, with ``remote``, ``LD`` and ``JE``."""
+    out = [command_bytes("ff"), command_bytes("reset")]
     if job.remote:
         out.append(remote_block(remote_bytes("LD"), remote_bytes("JE", 0)))
     return b"".join(out)
 
 
+def iter_job(job: Escp2Job) -> Iterator[bytes]:
+    """:func:`encode_job` in chunks: the header, one chunk per band of the raster, the trailer
+    (memory holds one band of planes; see the module docstring).
+
+    Raises
+    ------
+    ValueError
+        As :func:`encode_job`: the job's settings at the call, a band's planes when it is made.
+    """
+    return itertools.chain((job_header(job),), iter_raster(job), (job_trailer(job),))
+
+
+def encode_job(job: Escp2Job) -> bytes:
+    """Serialise one page to ESC/P2 bytes (see the module docstring for the exact stream).
+
+    Parameters
+    ----------
+    job : Escp2Job
+        Whole planes, or :class:`PlaneBands` (the same bytes, made band by band).
+
+    Returns
+    -------
+    bytes
+
+    Raises
+    ------
+    ValueError
+        Unknown ink, white without (or with a colliding) ``white_code``, values out of range for
+        ``bits``, mismatched shapes, a dpi that does not divide 1440, bad offsets or sizes, an
+        unknown weave or a nozzle pitch that does not fit it, a dot size 2-bit dots cannot use;
+        for :class:`PlaneBands`, also a band's plane of the wrong shape or an ink the job does
+        not list.
+    """
+    return b"".join(iter_job(job))
+
+
 def job_summary(job: Escp2Job) -> dict:
-    """Dot counts and size of a job.
+    """Dot counts and size of a job (:class:`PlaneBands` are made twice: to encode, to count).
 
     Returns
     -------
@@ -418,10 +636,12 @@ def job_summary(job: Escp2Job) -> dict:
         ``{"inks": {ink: {"dots": n, "levels": [n1, n2, n3]}}, "bytes": len(encode_job(job)),
         "page_dots": (length, width)}``; ``levels`` counts values 1..2**bits-1.
     """
-    data = encode_job(job)
-    inks = {}
-    for ink, plane in job.planes.items():
-        a = np.asarray(plane).astype(np.int64)
-        counts = np.bincount(a.ravel(), minlength=2 ** job.bits)
-        inks[ink] = {"dots": int(counts[1:].sum()), "levels": [int(c) for c in counts[1:]]}
-    return {"inks": inks, "bytes": len(data), "page_dots": job.page_size()}
+    size = len(encode_job(job))
+    bands = _whole_planes_as_bands(job)
+    counts = {ink: np.zeros(2 ** job.bits, np.int64) for ink in job.inks}
+    for r0, r1 in band_windows(job):
+        for ink, plane in _band_planes(job, bands.planes_for(r0, r1), (r0, r1)).items():
+            counts[ink] += np.bincount(plane.ravel(), minlength=2 ** job.bits)
+    inks = {ink: {"dots": int(c[1:].sum()), "levels": [int(v) for v in c[1:]]}
+            for ink, c in counts.items()}
+    return {"inks": inks, "bytes": size, "page_dots": job.page_size()}

@@ -16,10 +16,15 @@ Per dot (pure arrays in, arrays out):
 * ``mirror``: columns reversed, for printing on the back face (read through the tile).
 
 :func:`print_file` makes the hot-folder TIFF (:mod:`drivers.flatbed.tiff`); :func:`escp2_planes`
-halftones the same layer to variable-size dots for the ESC/P2 driver.
+halftones the same layer to variable-size dots for the ESC/P2 driver. For large tiles both are
+made band by band (:data:`PLAN_BAND_ROWS` dot rows planned at once; a band's dots are those rows
+of the whole plan): :func:`print_file_in_bands` writes the TIFF strip by strip,
+:func:`escp2_job_in_bands` halftones and encodes one band of every ink's plane at a time
+(:class:`drivers.escp2.encoder.PlaneBands`); each gives the bytes of the whole tile's path.
 
 Public objects: :class:`FlatbedLayer`, :func:`plan_flatbed_layer`, :func:`tile_dots`,
-:func:`print_file`, :func:`escp2_planes`.
+:func:`print_file`, :func:`print_file_in_bands`, :func:`escp2_planes`,
+:func:`escp2_job_in_bands`.
 """
 
 from __future__ import annotations
@@ -30,6 +35,7 @@ from typing import Any
 import numpy as np
 from scipy import ndimage
 
+from drivers.escp2.encoder import Escp2Job, PlaneBands, iter_raster, job_header, job_trailer
 from drivers.raster import sheet
 from drivers.raster.halftone import blue_noise_levels
 from drivers.raster.separation import separate
@@ -38,7 +44,7 @@ from .psd_resources import SpotChannel
 from .tiff import MM_PER_INCH, encode_print_tiff, encode_print_tiff_bands
 
 __all__ = ["FlatbedLayer", "plan_flatbed_layer", "tile_dots", "print_file", "print_file_in_bands", "escp2_planes",
-           "ESCP2_SEED"]
+           "escp2_job_in_bands", "ESCP2_SEED", "PLAN_BAND_ROWS"]
 
 #: Halftone seed per ink (layer k adds 1000 k), so the planes do not correlate.
 ESCP2_SEED = {"cyan": 2, "magenta": 1, "yellow": 4, "black": 0, "white": 7}
@@ -252,15 +258,87 @@ def escp2_planes(layer: FlatbedLayer, inks: tuple[str, ...], bits: int) -> dict[
     Colour inks come from the CMY(K) separation of the layer (times coverage), white from
     ``layer.white``; each plane is a blue-noise multi-level halftone with its own seed
     (:data:`ESCP2_SEED` + 1000 x layer index). Planes without a dot are left out.
+
+    A band of the tile (``plan_flatbed_layer(rows=(r0, r1))``) gives rows ``r0:r1`` of the whole
+    tile's planes exactly: the halftone's mask is placed by the band's first row
+    (``layer.window``); an ink without a dot in the band is left out of it.
+
+    Parameters
+    ----------
+    layer : FlatbedLayer
+        The planned tile, or a band of it.
+    inks : tuple of str
+        The colour inks (a subset of cyan, magenta, yellow, black).
+    bits : {1, 2}
+        Bits per dot.
+
+    Returns
+    -------
+    dict of str to (rows, cols) uint8
+        The colour inks in ``inks`` order, then ``"white"``; ``rows`` those of ``layer``.
     """
     levels = (1 << int(bits)) - 1
     amounts = _cmyk(layer, tuple(inks), layer.shape)
     amounts["white"] = layer.white
+    row0 = layer.window.rows[0] if layer.window is not None else 0
     out = {}
     for ink, amount in amounts.items():
         if not amount.any():
             continue
-        plane = blue_noise_levels(amount, levels, 1000 * layer.index + ESCP2_SEED.get(ink, 9))
+        plane = blue_noise_levels(amount, levels, 1000 * layer.index + ESCP2_SEED.get(ink, 9),
+                                  row0=row0)
         if plane.any():
             out[ink] = plane
     return out
+
+
+def escp2_job_in_bands(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any, index: int,
+                       band_rows: int = PLAN_BAND_ROWS) -> tuple[bytes, dict[str, int]]:
+    """The ESC/P2 job of one tile, planned, halftoned and encoded ``band_rows`` dot rows at a
+    time: memory holds one band of every ink's plane, never a whole plane.
+
+    The bytes are those of the whole tile's planes, ``encode_job(Escp2Job(planes=escp2_planes(
+    plan_flatbed_layer(...))))`` with the profile's settings (printer weave, white first unless
+    mirrored, the page = the tile). That job's inks are the ones that print a dot (the first
+    colour ink when none does), and they set the header's ``(K`` colour mode (grey for black
+    alone), so the raster is encoded first, band by band, and the header after it.
+
+    Parameters
+    ----------
+    rgba, pixel_pitch_mm, printer, tile, index
+        As :func:`plan_flatbed_layer`; ``printer`` needs an ``escp2`` table (``inks``,
+        ``dot_bits``, ``band_lines``, ``white_channel_code``).
+    band_rows : int
+        Dot rows planned and halftoned at once.
+
+    Returns
+    -------
+    data : bytes
+        The job.
+    dots : dict of str to int
+        The job's inks (colour inks in the profile's order, then white) -> dots printed.
+    """
+    e = printer.escp2
+    inks, bits = tuple(e["inks"]), int(e["dot_bits"])
+    rows, cols = tile_dots(tile, int(printer.dpi))
+    candidates = inks + (("white",) if printer.white_mode != "none" else ())
+    dots = dict.fromkeys(candidates, 0)
+
+    def planes_for(r0: int, r1: int) -> dict[str, np.ndarray]:
+        band = plan_flatbed_layer(rgba, pixel_pitch_mm, printer, tile, index, rows=(r0, r1))
+        planes = escp2_planes(band, inks, bits)
+        for ink, plane in planes.items():
+            dots[ink] += int(np.count_nonzero(plane))
+        return planes
+
+    def job(job_inks: tuple[str, ...]) -> Escp2Job:
+        return Escp2Job(dpi_x=int(printer.dpi), dpi_y=int(printer.dpi),
+                        planes=PlaneBands(job_inks, (rows, cols), planes_for, band_rows), bits=bits,
+                        white_code=int(e["white_channel_code"]) if "white" in job_inks else None,
+                        band_lines=int(e["band_lines"]), white_first=not printer.mirror,
+                        page_width_dots=cols, page_length_dots=rows)
+
+    raster = list(iter_raster(job(candidates)))            # compressed: the job's own bytes
+    printed = job(tuple(ink for ink in candidates if dots[ink]) or inks[:1])
+    data = b"".join([job_header(printed), *raster, job_trailer(printed)])
+    return data, {ink: dots[ink] for ink in printed.inks}

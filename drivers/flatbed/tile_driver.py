@@ -29,8 +29,10 @@ runs) each tile's files are removed from the simulated RIP's success and error f
 verdict is in (the report keeps the verdict).
 
 **ESC/P2** (:class:`Escp2TileDriver`, ``usb://``, ``serial:``, ``file://``, ``sim://escp2``):
-the layer is halftoned to variable-size dots (:func:`drivers.flatbed.plan.escp2_planes`),
-encoded (:func:`drivers.escp2.encoder.encode_job`) and written in chunks. ``file://PATH`` writes
+the layer is planned, halftoned to variable-size dots (:func:`drivers.flatbed.plan.escp2_planes`)
+and encoded (:mod:`drivers.escp2.encoder`) band by band of dot rows
+(:func:`drivers.flatbed.plan.escp2_job_in_bands`: no ink's whole plane is ever in memory, and the
+bytes are those of the whole tile's planes), and written in chunks. ``file://PATH`` writes
 each tile to its own file, ``<stem>-t<NN><suffix>`` beside PATH (:meth:`Escp2TileDriver.
 tile_path`), so no tile overwrites another. The white channel's
 colour byte is unverified on every known machine; until the profile says
@@ -104,13 +106,9 @@ class _FlatbedBase:
     def estimate_seconds(self, index: int) -> float:
         return float(self.printer.estimate_seconds(self.tile.id))
 
-    def _plan(self, index: int):
-        from .plan import plan_flatbed_layer
-
+    def _check_index(self, index: int) -> None:
         if not 0 <= index < self.n_tiles:
             raise ValueError(f"no tile {index}: the stack has {self.n_tiles} layers")
-        return plan_flatbed_layer(self.stack.images[index], self.stack.pixel_pitch_mm,
-                                  self.printer, self.tile, index)
 
     def _face(self) -> str:
         return "BACK face up (the print is mirrored and read through the tile)" \
@@ -248,8 +246,7 @@ class HotFolderTileDriver(_FlatbedBase):
         """Plan layer ``index`` and encode its TIFF."""
         from .plan import print_file_in_bands, tile_dots
 
-        if not 0 <= index < self.n_tiles:
-            raise ValueError(f"no tile {index}: the stack has {self.n_tiles} layers")
+        self._check_index(index)
         # planned and encoded in bands of dot rows: a large tile's sheet is never whole in memory
         data, cov = print_file_in_bands(self.stack.images[index], self.stack.pixel_pitch_mm, self.printer,
                                         self.tile, index)
@@ -451,7 +448,7 @@ class Escp2TileDriver(_FlatbedBase):
         super().__init__(printer, tile, stack, device_uri)
         e = printer.escp2
         self.white_code, self.bits = int(e["white_channel_code"]), int(e["dot_bits"])
-        self.band_lines, self.colour_inks = int(e["band_lines"]), tuple(e["inks"])
+        self.colour_inks = tuple(e["inks"])
         self.timeout_s = float(timeout_s)
         self.simulated = self.device.startswith("sim://")
         real = not (self.simulated or self.device.startswith("file://"))
@@ -510,26 +507,19 @@ class Escp2TileDriver(_FlatbedBase):
         return self.device + ("&" if "?" in self.device else "?") + f"white_code={self.white_code}"
 
     def prepare(self, index: int) -> PreparedTile:
-        """Plan, halftone and encode layer ``index``."""
-        import numpy as np
+        """Plan, halftone and encode layer ``index``, band by band (no whole plane in memory:
+        :func:`drivers.flatbed.plan.escp2_job_in_bands`); the text gives each ink's share of the
+        tile's dots that print."""
+        from .plan import escp2_job_in_bands, tile_dots
 
-        from drivers.escp2.encoder import Escp2Job, encode_job
-
-        from .plan import escp2_planes
-
-        plan = self._plan(index)
-        planes = escp2_planes(plan, self.colour_inks, self.bits)
-        rows, cols = plan.shape
-        if not planes:
-            planes = {self.colour_inks[0]: np.zeros((rows, cols), np.uint8)}
-        job = Escp2Job(dpi_x=plan.dpi, dpi_y=plan.dpi, planes=planes, bits=self.bits,
-                       white_code=self.white_code if "white" in planes else None,
-                       band_lines=self.band_lines, white_first=not plan.mirror,
-                       page_width_dots=cols, page_length_dots=rows)
-        data = encode_job(job)
-        dots = ", ".join(f"{ink} {100 * float((p > 0).mean()):.1f}%" for ink, p in planes.items())
-        text = (f"layer {index} on {self.tile.id}: ESC/P2 {cols} x {rows} dots at {plan.dpi} dpi, "
-                f"{self.bits}-bit dots, {len(data) / 1e6:.2f} MB, dots {dots}")
+        self._check_index(index)
+        data, dots = escp2_job_in_bands(self.stack.images[index], self.stack.pixel_pitch_mm,
+                                        self.printer, self.tile, index)
+        rows, cols = tile_dots(self.tile, int(self.printer.dpi))
+        shares = ", ".join(f"{ink} {100 * (n / (rows * cols)):.1f}%" for ink, n in dots.items())
+        text = (f"layer {index} on {self.tile.id}: ESC/P2 {cols} x {rows} dots at "
+                f"{int(self.printer.dpi)} dpi, {self.bits}-bit dots, {len(data) / 1e6:.2f} MB, "
+                f"dots {shares}")
         return PreparedTile(index, data, self.inks(index), text, self.estimate_seconds(index))
 
     def send(self, prepared: PreparedTile, progress: Progress | None = None,

@@ -14,8 +14,9 @@ Two methods, chosen by name through :data:`HALFTONES` (``printer.halftone``):
     A threshold against a 128 x 128 void-and-cluster mask (Ulichney 1993, Gaussian sigma 1.5,
     generated once per process with a fixed seed, under 1 s, and tiled). Each dot depends
     only on its own coverage and position, so the result is deterministic, trivially parallel
-    and free of error diffusion's start-up delay at the edges of small shapes (the thin rings
-    and islands of multilayer layers); each ink gets its own toroidal shift and symmetry of the
+    (a band of rows, given its first row ``row0``, is those rows of the whole plane) and free
+    of error diffusion's start-up delay at the edges of small shapes (the thin rings and
+    islands of multilayer layers); each ink gets its own toroidal shift and symmetry of the
     mask (``seed``), so the C, M, Y dots do not correlate. That independence is what the
     separation's Demichel model assumes (:mod:`drivers.raster.separation`), and it makes the
     colour insensitive to a few dots of misregistration between passes.
@@ -150,20 +151,24 @@ def blue_noise_mask(size: int = 128, sigma: float = 1.5, seed: int = 0) -> np.nd
     return mask
 
 
-def _tiled_mask(shape: tuple[int, int], seed: int) -> np.ndarray:
-    """The blue-noise mask tiled over ``shape``, with the toroidal shift and symmetry of ``seed``."""
+def _tiled_mask(shape: tuple[int, int], seed: int, row0: int = 0) -> np.ndarray:
+    """The blue-noise mask tiled over ``shape``, with the toroidal shift and symmetry of ``seed``.
+
+    ``row0``: the first row's index in a taller plane, so that a band of rows ``row0 ..`` gets
+    those rows of the whole plane's mask (the mask depends on the position only).
+    """
     rng = np.random.default_rng(seed)
     m = blue_noise_mask()
     sym = int(rng.integers(8))
     m = np.rot90(m.T if sym & 4 else m, sym & 3)
     n = m.shape[0]
     dy, dx = (int(v) for v in rng.integers(n, size=2))
-    rows = (np.arange(shape[0]) + dy) % n
+    rows = (np.arange(row0, row0 + shape[0]) + dy) % n
     cols = (np.arange(shape[1]) + dx) % n
     return np.take(np.take(m, rows, axis=0), cols, axis=1)     # = m[rows[:, None], cols]
 
 
-def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
+def blue_noise_threshold(coverage: np.ndarray, seed: int = 0, row0: int = 0) -> np.ndarray:
     """Threshold coverage against the tiled blue-noise mask.
 
     Parameters
@@ -173,6 +178,9 @@ def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
     seed : int
         Picks the mask's toroidal shift and one of its 8 symmetries: give every ink its own
         seed so the planes do not correlate.
+    row0 : int
+        Row of a taller plane that ``coverage``'s row 0 is (a band of rows ``row0 .. row0 + H``):
+        the result is those rows of the whole plane's.
 
     Returns
     -------
@@ -180,10 +188,11 @@ def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
         ``coverage > threshold``: none at 0, all at 1.
     """
     cov = np.asarray(coverage, dtype=np.float32)
-    return cov > _tiled_mask(cov.shape, seed)
+    return cov > _tiled_mask(cov.shape, seed, row0)
 
 
-def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.ndarray:
+def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0,
+                      row0: int = 0) -> np.ndarray:
     """Multi-level blue-noise halftone: coverage in [0, 1] -> dot sizes 0 .. ``levels``.
 
     Each dot takes ``floor(coverage * levels + 1 - t)`` for the mask threshold ``t`` in
@@ -192,6 +201,18 @@ def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.nd
     variable-dot printers, ``levels = 3``: small, medium, large; 1 is an on/off halftone like
     :func:`blue_noise_threshold`).
 
+    Parameters
+    ----------
+    coverage : (H, W) float
+        Ink coverage in [0, 1].
+    levels : int
+        The largest dot size (>= 1).
+    seed : int
+        As :func:`blue_noise_threshold`.
+    row0 : int
+        As :func:`blue_noise_threshold`: a band of rows ``row0 .. row0 + H`` of a taller plane
+        gets exactly those rows of the whole plane's dots.
+
     Returns
     -------
     (H, W) uint8
@@ -199,7 +220,7 @@ def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.nd
     if levels < 1:
         raise ValueError(f"levels must be >= 1, got {levels}")
     cov = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
-    t = _tiled_mask(cov.shape, seed)
+    t = _tiled_mask(cov.shape, seed, row0)
     return np.clip(np.floor(cov * levels + 1.0 - t), 0, levels).astype(np.uint8)
 
 

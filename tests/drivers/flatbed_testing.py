@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import struct
 from pathlib import Path
 
@@ -103,9 +104,9 @@ user = "tests"
 [escp2]
 white_channel_code = 0x40
 white_code_verified = false
-dot_bits = 2
+dot_bits = {dot_bits}
 band_lines = 16
-inks = ["cyan", "magenta", "yellow", "black"]
+inks = {inks}
 
 [timing]
 seconds_per_tile = 5.0
@@ -119,13 +120,16 @@ max_media_thickness_mm = 10.0
 def write_flatbed_profile(folder: Path, *, id: str = "tiny-flatbed", uri: str = "sim://rip",
                           dpi: int = 360, model: str = "rgb", bits: int = 16,
                           mode: str = "under", choke: float = 0.0, mirror: bool = False,
-                          ticket: str = "durst", timeout: float = 20.0) -> Path:
-    """A flatbed printer profile for the tiny 20 mm test tile."""
+                          ticket: str = "durst", timeout: float = 20.0, dot_bits: int = 2,
+                          inks: tuple[str, ...] = ("cyan", "magenta", "yellow", "black")) -> Path:
+    """A flatbed printer profile for the tiny 20 mm test tile (``dot_bits`` and ``inks``: its
+    ESC/P2 dots and colour inks)."""
     folder.mkdir(parents=True, exist_ok=True)
     path = folder / f"{id}.toml"
     path.write_text(FLATBED_TOML.format(id=id, uri=uri, dpi=dpi, model=model, bits=bits,
                                         mode=mode, choke=choke, mirror=str(mirror).lower(),
-                                        ticket=ticket, timeout=timeout), encoding="utf-8")
+                                        ticket=ticket, timeout=timeout, dot_bits=dot_bits,
+                                        inks=json.dumps(list(inks))), encoding="utf-8")
     return path
 
 
