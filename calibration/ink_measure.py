@@ -10,7 +10,8 @@ scanner's white is 1, so the values are reflectances).
 Then the checks that this scan is a usable scan *of this chart*, each one line naming the scan:
 
 * ``scan`` problems of :func:`calibration.scans.check_scan` (chart partly outside the frame,
-  too small, clipped channels, blur);
+  clipped channels, blur); a chart small in its frame is fine (a scan of the whole film sheet)
+  as long as a patch is :data:`MIN_PATCH_PX` scan pixels across;
 * *exposure*: the white underbase must read between :data:`DARKEST_WHITE` and
   :data:`BRIGHTEST_WHITE` (a very dark or a saturated scan);
 * *another chart*: the repeats of each Neugebauer primary must agree with each other far better
@@ -37,6 +38,8 @@ BRIGHTEST_WHITE = 0.995
 #: Largest spread of a primary's repeats, as a fraction of the smallest difference between two
 #: primaries' means (linear, the channel that separates them best).
 MAX_REPEAT_SPREAD = 0.35
+#: Fewest scan pixels across a patch (a 4 mm patch at 150 dpi is 24).
+MIN_PATCH_PX = 12
 
 
 @dataclass
@@ -68,6 +71,18 @@ def _primary_codes(layout: dict) -> np.ndarray:
         if p["role"] == "primary" and all(v in (0.0, 1.0) for v in c):
             codes[i] = int(sum(int(v) << k for k, v in enumerate(c)))
     return codes
+
+
+def _patch_side_px(located, layout: dict) -> float:
+    """The smallest patch side in scan pixels (at the patch centres)."""
+    from .detect import local_scale_px_per_mm
+
+    sides = []
+    for p in layout["patches"]:
+        x0, y0, x1, y1 = p["rect_mm"]
+        s = local_scale_px_per_mm(located.homography, ((x0 + x1) / 2, (y0 + y1) / 2))
+        sides.append(s * min(x1 - x0, y1 - y0))
+    return float(min(sides))
 
 
 def chart_problems(means: np.ndarray, layout: dict) -> list[str]:
@@ -125,6 +140,13 @@ def measure_ink_scan(scan_or_path, layout: dict, *, source: str | None = None) -
         scan = np.asarray(scan_or_path, np.float32)
     located = locate_chart(scan, layout, source=source)
     problems = check_scan(scan, located, layout)
+    # a flatbed scan of the whole film sheet shows the chart small in its frame: what matters
+    # is the patches' size in scan pixels
+    side_px = _patch_side_px(located, layout)
+    problems = [p for p in problems if not (p.startswith("coverage: the chart fills only") and side_px >= MIN_PATCH_PX)]
+    if side_px < MIN_PATCH_PX:
+        raise ScanError(f"{source}: a patch is only {side_px:.0f} scan pixels across (want {MIN_PATCH_PX}: "
+                        "scan at 150 dpi or more)")
     means, _ = sample_patches(scan, located, layout)
     seen = np.isfinite(means).all(axis=1)
     if seen.mean() < 0.9:

@@ -145,6 +145,8 @@ def _strip_light(planes: list[tuple[str, np.ndarray]], ribbons: SimulatedRibbons
                  back: np.ndarray) -> np.ndarray:
     """Linear reflectance (rows, cols, 3) of one strip of dot planes (print order)."""
     rows, cols = planes[0][1].shape
+    if not any(plane.any() for _, plane in planes):  # clear film: the background, exactly
+        return np.broadcast_to(back.astype(np.float32), (rows, cols, 3)).copy()
     white = np.zeros((rows, cols), bool)
     through = np.ones((rows, cols, 3), np.float32)
     covered = np.zeros((rows, cols), np.float32)
@@ -154,6 +156,8 @@ def _strip_light(planes: list[tuple[str, np.ndarray]], ribbons: SimulatedRibbons
             continue
         if ink not in ribbons.transmittance:
             raise ValueError(f"the simulated inks ({ribbons.source}) give no transmittance for ink {ink!r}")
+        if not plane.any():
+            continue
         q = np.minimum(_blur(plane.astype(np.float32), ribbons.spread_dots) * np.float32(ribbons.spread_gain), 1.0)
         if ribbons.trap:
             q = q * (1.0 - np.float32(ribbons.trap) * covered)

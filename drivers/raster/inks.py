@@ -5,13 +5,15 @@ seen, averaged over its dots, as (linear RGB reflectance, on the white underbase
 
     a_eff_i = g_i(a_i)                                  dot gain: a monotone curve per ink
     w_p     = prod_i (a_eff_i if ink i in p else 1 - a_eff_i)    Demichel weights, 2**n primaries
-    R       = (sum_p w_p P_p ** (1 / n_yn)) ** n_yn     Yule-Nielsen n (1: plain Neugebauer)
+    R       = (sum_p w_p P_p ** (1 / n_yn) + C(a)) ** n_yn     Yule-Nielsen n (1: plain Neugebauer)
 
 The 2**n Neugebauer primaries ``P_p`` are the colours of the solid overprints: bare underbase,
 each ink alone, each pair, all three. Real ribbons absorb out of their band (a cyan that takes
 some green), their dots spread (dot gain) and light that enters the white between dots leaves
 through a dot (the Yule-Nielsen effect); overprints trap (a second ribbon sticks less well on the
-first), so a pair's primary is not the product of its inks. The model carries all four.
+first), so a pair's primary is not the product of its inks. The model carries all four, and a
+smooth measured correction ``C(a)`` (degree-2 Bernstein polynomials in the coverages, fitted to
+the chart's grid) takes what is left: trapping inside halftones, dots that merge.
 
 Primary index ``p`` is a bit set: bit ``k`` set means ink ``k`` of :attr:`InkModel.inks` is
 present, so ``P[0]`` is the bare white and ``P[2**n - 1]`` all inks together.
@@ -22,8 +24,7 @@ gives exactly :func:`drivers.raster.separation.expected_reflectance`. A measured
 ``multilayer calibrate inks fit`` and is stored as ``inks.toml`` (:mod:`drivers.raster.inks_file`).
 
 :meth:`InkModel.separate` inverts the model: the coverages whose reflectance is nearest a wanted
-colour in CIE Lab (exact inside the gamut), through an inverse table on an sRGB grid made once
-per model.
+colour in CIE Lab (exact inside the gamut), solved per distinct colour.
 """
 
 from __future__ import annotations
@@ -33,12 +34,14 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["InkModel", "nominal_inks", "demichel_weights", "IDENTITY_GAIN_KNOTS"]
+__all__ = ["InkModel", "nominal_inks", "demichel_weights", "bernstein_basis", "IDENTITY_GAIN_KNOTS"]
 
 #: Coverage knots of an identity dot-gain curve.
 IDENTITY_GAIN_KNOTS = (0.0, 1.0)
 #: Side of the sRGB grid of the inverse table (33 ** 3 colours).
 INVERSE_GRID = 33
+#: Most colours :meth:`InkModel.separate` solves one by one (10 000 take about 0.4 s).
+DIRECT_SOLVES = 200_000
 
 
 def demichel_weights(coverage: np.ndarray) -> np.ndarray:
@@ -53,6 +56,20 @@ def demichel_weights(coverage: np.ndarray) -> np.ndarray:
         ak = a[..., k:k + 1]
         w = np.concatenate([w * (1.0 - ak), w * ak], axis=-1)   # bit k: + 2**k
     return w
+
+
+def bernstein_basis(coverage: np.ndarray, degree: int) -> np.ndarray:
+    """Tensor Bernstein polynomials of ``degree`` in each coverage: (..., n) -> (..., (d+1)**n),
+    the first ink's index varying slowest. They are non-negative and sum to 1."""
+    from math import comb
+
+    a = np.clip(np.asarray(coverage, np.float64), 0.0, 1.0)
+    out = np.ones(a.shape[:-1] + (1,))
+    for k in range(a.shape[-1]):
+        x = a[..., k:k + 1]
+        b = np.concatenate([comb(degree, i) * x ** i * (1.0 - x) ** (degree - i) for i in range(degree + 1)], axis=-1)
+        out = (out[..., :, None] * b[..., None, :]).reshape(a.shape[:-1] + (-1,))
+    return out
 
 
 @dataclass(frozen=True)
@@ -73,6 +90,12 @@ class InkModel:
         Effective coverage of each ink at the knots: increasing, 0 at 0 and 1 at 1.
     source : str
         Where the values come from (``"nominal"``, or what was measured and when).
+    correction : ((d + 1)**n, 3) float or None
+        A smooth measured correction of what the model misses (trapping in halftones, dots
+        that merge): coefficients of the tensor Bernstein polynomials of degree ``d`` in the
+        asked coverages, added to ``sum_p w_p P_p^(1/n)`` per channel. None: no correction.
+    correction_degree : int
+        ``d``.
     """
 
     inks: tuple[str, ...]
@@ -81,6 +104,8 @@ class InkModel:
     gain_knots: np.ndarray = field(default_factory=lambda: np.array(IDENTITY_GAIN_KNOTS))
     gain: np.ndarray | None = None
     source: str = "nominal"
+    correction: np.ndarray | None = None
+    correction_degree: int = 2
 
     def __post_init__(self):
         n = len(self.inks)
@@ -104,6 +129,13 @@ class InkModel:
                 or np.any(np.abs(gain[:, 0]) > 1e-9) or np.any(np.abs(gain[:, -1] - 1) > 1e-9) \
                 or np.any(np.diff(gain, axis=1) < -1e-12):
             problems.append(f"gain must be {n} increasing curves from 0 to 1 over the {knots.size} knots")
+        if self.correction is not None:
+            corr = np.asarray(self.correction, np.float64)
+            object.__setattr__(self, "correction", corr)
+            d = self.correction_degree
+            if not (isinstance(d, int) and 1 <= d <= 4) or corr.shape != ((d + 1) ** n, 3) \
+                    or not np.all(np.isfinite(corr)) or np.abs(corr).max() > 1.0:
+                problems.append(f"correction must be ({d} + 1)^{n} x 3 numbers in [-1, 1] for degree 1-4")
         if problems:
             raise ValueError("; ".join(problems))
 
@@ -121,7 +153,10 @@ class InkModel:
         """Linear RGB reflectance (..., 3) of halftones of asked coverages (..., n)."""
         w = demichel_weights(self.effective(coverage))
         m = 1.0 / self.yule_nielsen_n
-        return (w @ self.primaries ** m) ** self.yule_nielsen_n
+        mixed = w @ self.primaries ** m
+        if self.correction is not None:
+            mixed = np.maximum(mixed + bernstein_basis(coverage, self.correction_degree) @ self.correction, 1e-9)
+        return mixed ** self.yule_nielsen_n
 
     def white(self) -> np.ndarray:
         """The bare underbase, linear RGB (3,)."""
@@ -138,49 +173,70 @@ class InkModel:
                                                                        INVERSE_GRID, self.n_inks))
 
     def separate(self, srgb: np.ndarray) -> np.ndarray:
-        """Coverages (..., n) in [0, 1] for sRGB-encoded colours (..., 3) in [0, 1]: the inverse
-        table (trilinear between the grid's exact solutions, :meth:`solve`)."""
+        """Coverages (..., n) in [0, 1] for sRGB-encoded colours (..., 3) in [0, 1].
+
+        Up to :data:`DIRECT_SOLVES` colours are each solved (:meth:`solve`; give distinct
+        colours, :func:`drivers.raster.separation.per_distinct_colour`); more go through an
+        inverse table, trilinear between the exact solutions on a 33^3 sRGB grid (0.2 CIEDE2000
+        on average, more where a saturating dot gain makes the inverse jump)."""
         if self.n_inks != 3:
             raise ValueError(f"separation of a measured ink model needs 3 inks, got {self.n_inks}")
         x = np.clip(np.asarray(srgb, np.float64), 0.0, 1.0)
-        out = self._inverse(x.reshape(-1, 3))
+        flat = x.reshape(-1, 3)
+        out = self.solve(srgb_grid_linear(flat)) if len(flat) <= DIRECT_SOLVES else self._inverse(flat)
         return np.clip(out, 0.0, 1.0).reshape(x.shape[:-1] + (self.n_inks,))
 
-    def solve(self, linear: np.ndarray, iterations: int = 30) -> np.ndarray:
-        """The coverages (N, 3) whose reflectance is nearest each linear colour (N, 3) in CIE Lab:
-        projected Gauss-Newton with a numerical Jacobian, from the nominal complement."""
+    def _lab(self, coverage: np.ndarray) -> np.ndarray:
+        from fab.colour import SRGB_TO_XYZ, xyz_to_lab
+
+        return xyz_to_lab(np.maximum(self.reflectance(coverage), 0.0) @ SRGB_TO_XYZ.T)
+
+    @cached_property
+    def _starts(self):
+        """Coverages on a 17^3 grid and their Lab, in a k-d tree: where each solve starts."""
+        from scipy.spatial import cKDTree
+
+        axis = np.linspace(0.0, 1.0, 17)
+        grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
+        return grid, cKDTree(self._lab(grid))
+
+    def solve(self, linear: np.ndarray, iterations: int = 40) -> np.ndarray:
+        """The coverages (N, 3) whose reflectance is nearest each linear colour (N, 3) in CIE Lab.
+
+        Each solve starts from the nearest of a 17^3 grid of coverages (in Lab: a dot gain that
+        saturates makes the model flat near full cover, where a start from the complement
+        stalls) and runs Levenberg-Marquardt steps with a numerical Jacobian, projected on
+        [0, 1], a step taken only when it lowers the error."""
         from fab.colour import SRGB_TO_XYZ, xyz_to_lab
 
         if self.n_inks != 3:
             raise ValueError(f"solving a measured ink model needs 3 inks, got {self.n_inks}")
         target = xyz_to_lab(np.asarray(linear, np.float64) @ SRGB_TO_XYZ.T)
-        white = self.white()
-        # start from the complement in each ink's own absorbing channel
-        order = [int(np.argmin(self.primaries[1 << k] / white)) for k in range(3)]
-        a = np.clip(1.0 - np.asarray(linear, np.float64)[:, order] / white[order], 0.0, 1.0)
-        h = 1e-4
-
-        def lab(cov: np.ndarray) -> np.ndarray:
-            return xyz_to_lab(np.maximum(self.reflectance(cov), 0.0) @ SRGB_TO_XYZ.T)
-
+        grid, tree = self._starts
+        a = grid[tree.query(target)[1]].copy()
+        f = self._lab(a)
+        err = np.sum((f - target) ** 2, axis=1)
+        lam = np.full(len(a), 1e-3)
+        h = 1e-5
         for _ in range(iterations):
-            f = lab(a)
-            r = f - target
             J = np.empty((a.shape[0], 3, 3))
             for k in range(3):
                 step = np.where(a[:, k] > 1 - h, -h, h)
                 b = a.copy()
                 b[:, k] += step
-                J[:, :, k] = (lab(b) - f) / step[:, None]
-            # damped normal equations (Levenberg): robust where an ink barely changes the colour
-            JtJ = np.einsum("nij,nik->njk", J, J) + 1e-6 * np.eye(3)
-            g = np.einsum("nij,ni->nj", J, r)
-            delta = np.linalg.solve(JtJ, g[..., None])[..., 0]
-            new = np.clip(a - delta, 0.0, 1.0)
-            if np.max(np.abs(new - a)) < 1e-7:
-                a = new
+                J[:, :, k] = (self._lab(b) - f) / step[:, None]
+            JtJ = np.einsum("nij,nik->njk", J, J)
+            g = np.einsum("nij,ni->nj", J, f - target)
+            damp = lam[:, None, None] * (np.eye(3) * (np.trace(JtJ, axis1=1, axis2=2)[:, None, None] / 3 + 1e-9))
+            delta = np.linalg.solve(JtJ + damp, g[..., None])[..., 0]
+            trial = np.clip(a - delta, 0.0, 1.0)
+            f_trial = self._lab(trial)
+            err_trial = np.sum((f_trial - target) ** 2, axis=1)
+            better = err_trial < err
+            a[better], f[better], err[better] = trial[better], f_trial[better], err_trial[better]
+            lam = np.where(better, lam / 3.0, lam * 10.0)
+            if np.all(~better & (lam > 1e6)) or np.max(err) < 1e-10:
                 break
-            a = new
         return a
 
 

@@ -16,6 +16,8 @@ File format (schema 1; reflectances linear RGB)::
     primaries = [[r, g, b], ...]        # 2**n overprints, bit k = ink k
     gain_knots = [0.0, 0.083, ..., 1.0]
     gain = [[...], [...], [...]]        # effective coverage per ink at the knots
+    correction_degree = 2               # optional: the smooth measured correction
+    correction = [[r, g, b], ...]       # (degree + 1)**n Bernstein coefficients
 
     [fit]                       # held-out patches, CIEDE2000
     dE00_mean = 0.4  dE00_median = 0.2  dE00_p95 = 1.3  dE00_max = 1.6
@@ -73,8 +75,12 @@ def inks_toml_text(model: InkModel, printer: str, fit: dict, *, chart: str = "",
              f"yule_nielsen_n = {_fmt(model.yule_nielsen_n)}",
              "primaries = [" + ", ".join("[" + ", ".join(_fmt(v) for v in row) + "]" for row in model.primaries) + "]",
              "gain_knots = [" + ", ".join(_fmt(v) for v in model.gain_knots) + "]",
-             "gain = [" + ", ".join("[" + ", ".join(_fmt(v) for v in row) + "]" for row in model.gain) + "]",
-             "", "[fit]"]
+             "gain = [" + ", ".join("[" + ", ".join(_fmt(v) for v in row) + "]" for row in model.gain) + "]"]
+    if model.correction is not None:
+        lines += [f"correction_degree = {model.correction_degree}",
+                  "correction = [" + ", ".join("[" + ", ".join(_fmt(v) for v in row) + "]"
+                                               for row in model.correction) + "]"]
+    lines += ["", "[fit]"]
     for key, value in fit.items():
         lines.append(f"{key} = {int(value) if isinstance(value, (int, np.integer)) else _fmt(value)}")
     return "\n".join(lines) + "\n"
@@ -131,11 +137,18 @@ def read_inks_toml(path: str | os.PathLike) -> InkCalibration:
     n = len(inks)
     try:
         knots = _numbers(model.get("gain_knots"), where, "model.gain_knots")
+        degree = model.get("correction_degree", 2)
+        if not isinstance(degree, int) or isinstance(degree, bool) or not 1 <= degree <= 4:
+            raise ValueError(f"{where}: model.correction_degree must be a whole number from 1 to 4")
+        correction = model.get("correction")
         ink_model = InkModel(
             tuple(inks), _numbers(model.get("primaries"), where, "model.primaries", (2 ** n, 3)),
             float(_numbers(model.get("yule_nielsen_n"), where, "model.yule_nielsen_n", ())),
             knots, _numbers(model.get("gain"), where, "model.gain", (n, knots.size)),
-            source=f"measured: {where}")
+            source=f"measured: {where}",
+            correction=None if correction is None else _numbers(correction, where, "model.correction",
+                                                                 ((degree + 1) ** n, 3)),
+            correction_degree=degree)
     except ValueError as exc:
         text = str(exc)
         raise ValueError(text if text.startswith(where) else f"{where}: {text}") from None
