@@ -3,7 +3,8 @@ be trusted.
 
 As the airlight routine reads its scans (:mod:`calibration.scans`, :mod:`calibration.detect`,
 :mod:`calibration.sample`): PNG or TIFF, sRGB, any dpi from 150; the chart found by its
-fiducials in any position, rotated or mirrored; each patch's robust mean in linear light; the
+fiducials in any position or turn, and in a mirrored picture (read flipped back: a scanner's flip
+keeps the colours; a film laid face down shows only its underbase and fails the checks below); each patch's robust mean in linear light; the
 light's unevenness measured on the white gutters and divided out, keeping the scan's level (the
 scanner's white is 1, so the values are reflectances).
 
@@ -22,7 +23,7 @@ Then the checks that this scan is a usable scan *of this chart*, each one line n
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
@@ -55,12 +56,15 @@ class InkScan:
         The underbase's level.
     problems : list of str
         What :func:`calibration.scans.check_scan` found (warnings unless refused by the caller).
+    notes : list of str
+        What was done that the user should know (a mirrored scan read flipped back).
     """
 
     means: np.ndarray
     located: object
     white: np.ndarray
     problems: list[str]
+    notes: list[str] = field(default_factory=list)
 
 
 def _primary_codes(layout: dict) -> np.ndarray:
@@ -127,7 +131,7 @@ def measure_ink_scan(scan_or_path, layout: dict, *, source: str | None = None) -
         Unreadable, no chart found, part of the chart missing, too dark or saturated, another
         chart: one line naming the scan.
     """
-    from .detect import locate_chart
+    from .detect import ChartNotFound, locate_chart
     from .flatfield import flat_field, white_samples
     from .sample import sample_patches
     from .scans import check_scan, read_scan
@@ -138,7 +142,17 @@ def measure_ink_scan(scan_or_path, layout: dict, *, source: str | None = None) -
     else:
         source = source or "scan"
         scan = np.asarray(scan_or_path, np.float32)
-    located = locate_chart(scan, layout, source=source)
+    notes: list[str] = []
+    try:
+        located = locate_chart(scan, layout, source=source)
+    except ChartNotFound as exc:
+        # a mirrored picture (a scanner's flip) holds the same colours: find it flipped back
+        try:
+            located = locate_chart(scan[:, ::-1], layout, source=source)
+        except ChartNotFound:
+            raise ScanError(f"{exc} (is the whole chart in the scan?)") from None
+        scan = np.ascontiguousarray(scan[:, ::-1])
+        notes.append(f"{source}: the scan is mirrored (flipped by the scanner?): read flipped back")
     problems = check_scan(scan, located, layout)
     # a flatbed scan of the whole film sheet shows the chart small in its frame: what matters
     # is the patches' size in scan pixels
@@ -164,4 +178,4 @@ def measure_ink_scan(scan_or_path, layout: dict, *, source: str | None = None) -
     wrong = chart_problems(corrected, layout)
     if wrong:
         raise ScanError(f"{source}: " + "; ".join(wrong))
-    return InkScan(corrected, located, white, problems)
+    return InkScan(corrected, located, white, problems, notes)

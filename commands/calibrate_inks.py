@@ -166,6 +166,8 @@ def run_fit(args: argparse.Namespace) -> int:
     try:
         layout = _load_chart(args.dir)
         measured = measure_ink_scan(args.scan, layout)
+        for note in measured.notes:
+            print(f"warning: {note}", file=sys.stderr)
         if measured.problems:
             text = f"{args.scan}: " + "; ".join(measured.problems)
             if not args.accept_problems:
