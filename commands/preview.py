@@ -100,6 +100,10 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
     parser.add_argument("--surround", metavar="S", type=surround_arg,
                         help=f"surface stacks: {SURROUND_HELP} (default: the surround the stack "
                              "was computed for, else 1)")
+    parser.add_argument("--printer", metavar="ID",
+                        help="surface stacks: show the layers as this thermal printer prints them, "
+                             "through its measured inks (multilayer calibrate inks) or its nominal "
+                             "ribbons (default: the layers' colours as they are)")
     parser.add_argument("--quiet", action="store_true", help="no progress output")
     parser.add_argument("--html", action=argparse.BooleanOptionalAction, default=True,
                         help="also write stack.html, the interactive 3D preview to open in a "

@@ -171,6 +171,40 @@ def _sheet_header(stack, medium, room) -> str:
             f"background {','.join(f'{v:.2g}' for v in room.background.tolist())} (linear)")
 
 
+class _PrintedImages:
+    """Layer images as a printer's inks print them, each made when it is asked for."""
+
+    def __init__(self, images, model):
+        self._images, self._model = images, model
+
+    def __len__(self) -> int:
+        return len(self._images)
+
+    def __getitem__(self, k: int) -> np.ndarray:
+        image = np.array(self._images[k], np.uint8)
+        inked = image[..., 3] > 0
+        if inked.any():
+            image[inked, :3] = self._model.as_printed(image[inked, :3])
+        return image
+
+
+def _as_printed(images, printer_id: str):
+    """(images as the printer prints them, a line saying which inks); ValueError for a printer
+    that is not a thermal one (a flatbed's RIP owns colour) or a damaged ink calibration."""
+    from drivers.raster.inks_file import describe_inks, ink_model_for
+    from profiles import ProfileError, load_printer
+
+    try:
+        printer = load_printer(printer_id)
+    except ProfileError as exc:
+        raise ValueError(str(exc)) from None
+    if printer.driver != "alps-rgl":
+        raise ValueError(f"--printer {printer.id}: a {printer.driver} printer's colour is its RIP's "
+                         "(docs/printers.md): preview it without --printer")
+    model, _ = ink_model_for(printer)
+    return _PrintedImages(images, model), describe_inks(printer) + "; the layers are shown as it prints them"
+
+
 def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     """The preview of a ``kind = "surface"`` stack; returns the exit code."""
     from fab import evaluate, preview
@@ -213,14 +247,22 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
     from fab.exchange.stack_folder import StackFormatError
 
     shape = (stack.height_px, stack.width_px)
+    images = stack.images
+    if getattr(args, "printer", None):
+        try:
+            images, text = _as_printed(stack.images, args.printer)
+        except ValueError as exc:
+            print(f"multilayer preview: error: {exc}", file=sys.stderr)
+            return 2
+        say(text)
     try:
         if html:  # decode the print once, a layer at a time: the page's grid, then the preview's from it
             from fab.webview.page import MAX_PAGE_PX
 
-            page_layers = look_layers(stack.images, stack.pixel_pitch_mm, max(MAX_PAGE_PX, size), shape)
+            page_layers = look_layers(images, stack.pixel_pitch_mm, max(MAX_PAGE_PX, size), shape)
             layers = page_layers.reduced(size)
         else:
-            page_layers, layers = None, look_layers(stack.images, stack.pixel_pitch_mm, size, shape)
+            page_layers, layers = None, look_layers(images, stack.pixel_pitch_mm, size, shape)
     except StackFormatError as exc:
         print(f"multilayer preview: cannot read stack folder {folder}: {exc}", file=sys.stderr)
         return 2

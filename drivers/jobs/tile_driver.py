@@ -329,9 +329,11 @@ class AlpsTileDriver:
         if self.printer.white_passes:
             order += ("; the colour is printed first, the white over it" if self.printer.mirror
                       else "; the white underbase is printed first, the colour over it")
+        from drivers.raster.inks_file import describe_inks
+
         return [f"each film lies on its tile {face}",
                 f"marked corner: the L mark at the film's {corner} (the stack's pixel row 0, "
-                f"column 0); registration crosses at the four corners", order]
+                f"column 0); registration crosses at the four corners", order, describe_inks(self.printer)]
 
 
 def printer_for_stack(printer: Any, stack: Any) -> Any:

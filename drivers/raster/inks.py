@@ -200,6 +200,18 @@ class InkModel:
         grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
         return grid, cKDTree(self._lab(grid))
 
+    def as_printed(self, srgb8: np.ndarray) -> np.ndarray:
+        """What these inks make of 8-bit sRGB colours (..., 3) uint8: separated, then printed,
+        as 8-bit sRGB (each distinct colour solved once). Inside the gamut it is the colour
+        itself; outside, the nearest the inks reach; white becomes the bare underbase."""
+        from drivers.raster.separation import per_distinct_colour
+        from fab.colour import linear_to_srgb, to_uint8
+
+        def printed(distinct: np.ndarray) -> np.ndarray:
+            return to_uint8(linear_to_srgb(self.reflectance(self.separate(distinct / 255.0)).astype(np.float32)))
+
+        return per_distinct_colour(np.ascontiguousarray(srgb8, dtype=np.uint8), printed)
+
     def solve(self, linear: np.ndarray, iterations: int = 40) -> np.ndarray:
         """The coverages (N, 3) whose reflectance is nearest each linear colour (N, 3) in CIE Lab.
 

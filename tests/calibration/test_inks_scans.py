@@ -211,3 +211,19 @@ def test_apply_refuses_another_printers_inks_and_writes_nothing(tmp_path, capsys
     err = capsys.readouterr().err
     assert "nothing applied" in err and len(err.strip().splitlines()) == 1
     assert not stored_inks_path(PRINTER).exists()
+
+
+def test_the_icc_profile_is_made_by_argyll_when_it_is_installed(printed, tmp_path, capsys):
+    import shutil
+
+    chart, sheet = printed
+    out = tmp_path / "fit"
+    code, text, err = _fit(chart, _save(tmp_path / "scan.png", sheet), out, capsys)
+    assert code == 0, err
+    ti3 = (out / "inks.ti3").read_text()
+    assert ti3.startswith("CTI3") and 'COLOR_REP "CMY_XYZ"' in ti3 and "NUMBER_OF_SETS 281" in ti3
+    if shutil.which("colprof") is None:
+        assert "colprof is not installed" in text and not (out / "inks.icc").exists()
+        pytest.skip("ArgyllCMS (colprof) is not installed: the profile itself is not checked")
+    icc = (out / "inks.icc").read_bytes()
+    assert icc[36:40] == b"acsp" and icc[12:16] == b"prtr" and icc[16:20] == b"CMY "  # an output CMY profile

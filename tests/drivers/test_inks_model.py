@@ -136,3 +136,39 @@ def test_simulated_ribbons_file(tmp_path):
         assert str(bad) in str(info.value) and "\n" not in str(info.value)
     with pytest.raises(ValueError, match="cannot read"):
         read_simulated_ribbons(tmp_path / "missing.toml")
+
+
+def test_as_printed_keeps_reachable_colours_and_maps_white_to_the_underbase():
+    from fab.colour import to_uint8
+
+    m = _measured_like()
+    rng = np.random.default_rng(4)
+    reachable = to_uint8(linear_to_srgb(m.reflectance(rng.uniform(0.05, 0.95, (300, 3))).astype(np.float32)))
+    back = m.as_printed(reachable)
+    de = delta_e_2000(back / 255.0, reachable / 255.0)
+    assert de.mean() < 0.3 and de.max() < 1.5
+    white = m.as_printed(np.array([[255, 255, 255]], np.uint8))[0]
+    want = to_uint8(linear_to_srgb(m.white().astype(np.float32)))
+    assert np.abs(white.astype(int) - want).max() <= 1
+
+
+def test_preview_with_a_printer_shows_its_measured_inks(tmp_path, monkeypatch, capsys):
+    from commands import main
+    from commands.preview_surface import _as_printed
+    from drivers.raster.inks_file import write_inks_toml
+
+    monkeypatch.setenv("MULTILAYER_PROFILE_DIR", str(tmp_path / "profiles"))
+    layer = np.zeros((4, 4, 4), np.uint8)
+    layer[..., :3], layer[..., 3] = 255, 255
+    images, text = _as_printed([layer], "alps-md5500")
+    assert "not calibrated" in text
+    nominal_white = images[0][0, 0, :3].copy()
+    dim = _measured_like()
+    dim = InkModel(dim.inks, dim.primaries * 0.8, dim.yule_nielsen_n, dim.gain_knots, dim.gain)
+    path = tmp_path / "inks.toml"
+    write_inks_toml(path, dim, "alps-md5500", {"dE00_mean": 0.2})
+    assert main(["calibrate", "inks", "apply", str(path), "--printer", "alps-md5500"]) == 0
+    images, text = _as_printed([layer], "alps-md5500")
+    assert "calibrated (" in text
+    assert np.all(images[0][0, 0, :3] < nominal_white)       # the measured, dimmer underbase
+    assert images[0][0, 0, 3] == 255
