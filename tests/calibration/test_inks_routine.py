@@ -34,8 +34,20 @@ cyan = [0.08, 0.86, 0.90]
 magenta = [0.84, 0.08, 0.78]
 yellow = [0.93, 0.88, 0.06]
 '''
-#: Another printer, not looked at while the routine was built.
-UNSEEN = '''kind = "simulated-ribbons"
+#: Another printer, with a warm film white, not looked at while the routine was built.
+WARM = '''kind = "simulated-ribbons"
+white_reflectance = [0.90, 0.87, 0.80]
+spread_dots = 0.7
+spread_gain = 1.25
+trap = 0.18
+scatter_dots = 3.0
+[transmittance]
+cyan = [0.10, 0.82, 0.84]
+magenta = [0.80, 0.10, 0.74]
+yellow = [0.92, 0.84, 0.08]
+'''
+#: A harsh printer whose gamut misses several ColorChecker colours (orange by 6 CIEDE2000).
+NARROW = '''kind = "simulated-ribbons"
 white_reflectance = [0.92, 0.90, 0.85]
 spread_dots = 0.9
 spread_gain = 1.35
@@ -140,7 +152,7 @@ def _errors(tmp_path, asked, inks_file, name):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("ribbons", [REALISTIC, UNSEEN], ids=["realistic", "unseen"])
+@pytest.mark.parametrize("ribbons", [REALISTIC, WARM, NARROW], ids=["realistic", "unseen-warm", "narrow-gamut"])
 def test_the_routine_brings_printed_colours_to_the_asked_ones(tmp_path, ribbons, capsys):
     from calibration.chart import colorchecker_srgb
 
@@ -181,9 +193,12 @@ def test_the_routine_brings_printed_colours_to_the_asked_ones(tmp_path, ribbons,
     print(json.dumps(report))
     mean, p95 = report["in gamut"]["after"]
     assert mean <= 1.5 and p95 <= 3.5, report
-    assert report["colorchecker"]["after"][0] <= 1.5, report
-    mean, p95 = report["colorchecker inside its gamut"]["after"]
-    assert inside.sum() >= 12 and mean <= 1.5 and p95 <= 3.5, report
+    mean, p95 = report["colorchecker"]["after"]
+    if ribbons is NARROW:   # its p95 is its gamut's: the colours it can reach must meet the bound
+        assert mean <= 1.5, report
+        mean, p95 = report["colorchecker inside its gamut"]["after"]
+        assert inside.sum() >= 12
+    assert mean <= 1.5 and p95 <= 3.5, report
     assert np.all(after[:24] <= outside + 1.0), (after[:24], outside)    # the nearest it can reach
     for part in ("colorchecker", "in gamut"):
         assert report[part]["before"][0] > 3 * report[part]["after"][0], report   # the inks mattered
