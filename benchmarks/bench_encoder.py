@@ -58,7 +58,8 @@ def fully_inked(rgba: np.ndarray, size: int | None = None) -> np.ndarray:
 
 
 def plan_and_encode(image, pitch, printer, tile, k) -> tuple[float, float, float, int]:
-    """(plan CPU s, encode CPU s, plan + encode wall s, job bytes) of one layer."""
+    """(plan CPU s, encode CPU s, plan + encode wall s, job bytes) of one layer: the plan does
+    the work at the layer's pixels, the encode makes the dots band by band and the bytes."""
     w0, c0 = time.perf_counter(), time.process_time()
     plan = plan_layer(image, pitch, printer, tile, k)
     c1 = time.process_time()
@@ -89,7 +90,10 @@ def inked_4in_section(args, workdir: Path) -> list[str]:
     lines = [f"## A fully inked {tile.id} layer at {printer.dpi} dpi: plan + encode", "",
              f"Layer {k} of a 9-layer Spot stack on {tile.id}, every pixel inked (clear pixels "
              f"take the nearest inked colour); {printer.id} profile, passes "
-             f"{' -> '.join(plan_module.pass_inks(printer))}, {printer.halftone} halftone. CPU "
+             f"{' -> '.join(plan_module.pass_inks(printer))}, {printer.halftone} halftone. The "
+             f"plan works at the layer's pixels (separation, coverage ready to resample); the "
+             f"encode makes the sheet's dots band by band (resample, halftone, choke, marks) and "
+             f"the bytes. CPU "
              f"seconds (the process's own, which other load on the machine inflates least) and "
              f"wall-clock seconds, best of {args.repeat} runs. Target: plan + encode under "
              f"{TARGET_S:.0f} s.", "",
@@ -113,12 +117,16 @@ def six_inch_section(args, workdir: Path) -> list[str]:
     rows, plans = [], {}
     for method in ("blue-noise", "error-diffusion"):
         prof = replace(printer, halftone=method)
-        t_min, t_med, plan = timed(lambda: plan_layer(image, stack.pixel_pitch_mm, prof, tile, k), args.repeat)
-        plans[method] = plan
-        rows.append((f"plan (resample, separate, halftone: {method})", t_min, t_med))
-    plan = plans[printer.halftone]
-    t_min, t_med, data = timed(plan.encode, args.repeat)
-    rows.append((f"encode ({len(plan.job.passes)} passes, {len(data) / 1e6:.2f} MB)", t_min, t_med))
+
+        def plan_and_bytes(prof=prof):
+            plan = plan_layer(image, stack.pixel_pitch_mm, prof, tile, k)
+            return plan, plan.encode()
+
+        t_min, t_med, plans[method] = timed(plan_and_bytes, args.repeat)
+        n_passes, n_bytes = len(plans[method][0].job.passes), len(plans[method][1])
+        rows.append((f"plan + encode (separate; then band by band resample, halftone: {method}, "
+                     f"encode; {n_passes} passes, {n_bytes / 1e6:.2f} MB)", t_min, t_med))
+    plan, data = plans[printer.halftone]
     t_min, t_med, decoded = timed(lambda: decode_job(data), args.repeat)
     rows.append(("decode (independent decoder)", t_min, t_med))
     t_min, t_med, _ = timed(lambda: render_reflected(decoded, 150), args.repeat)

@@ -9,7 +9,8 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["srgb_to_linear", "linear_to_srgb", "to_uint8", "from_uint8", "delta_e_2000", "srgb8_to_linear"]
+__all__ = ["srgb_to_linear", "linear_to_srgb", "linear_to_srgb_in_place", "to_uint8", "from_uint8",
+           "delta_e_2000", "srgb8_to_linear"]
 
 
 def srgb_to_linear(c: np.ndarray) -> np.ndarray:
@@ -33,6 +34,10 @@ _LUT_X = np.linspace(0.0, 1.0, _LUT_SIZE, dtype=np.float64)
 _LUT = np.where(_LUT_X <= 0.0031308, _LUT_X * 12.92, 1.055 * _LUT_X ** (1 / 2.4) - 0.055).astype(np.float32)
 
 
+#: Arrays of at least this many values are converted through the table.
+_TABLE_FROM = 4096
+
+
 def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     """Linear light in [0, 1] to sRGB-encoded values in [0, 1] (clipped, float32 out).
 
@@ -40,9 +45,38 @@ def linear_to_srgb(c: np.ndarray) -> np.ndarray:
     (error below 2e-4 near black, far below an 8-bit step elsewhere).
     """
     c = np.asarray(c, dtype=np.float32)
-    if c.size < 4096:
+    if c.size < _TABLE_FROM:
         c = np.clip(c, 0.0, 1.0)
         return np.where(c <= 0.0031308, c * 12.92, 1.055 * c ** (1 / 2.4) - 0.055).astype(np.float32)
+    return _linear_to_srgb_table(c)
+
+
+def linear_to_srgb_in_place(c: np.ndarray, band_rows: int = 512) -> np.ndarray:
+    """:func:`linear_to_srgb` of a float32 array, written over it ``band_rows`` rows (axis 0)
+    at a time: the same values, with the temporaries of one band instead of the whole array.
+
+    Parameters
+    ----------
+    c : (n, ...) float32, writeable
+        Linear light; overwritten.
+    band_rows : int
+        Rows converted at once.
+
+    Returns
+    -------
+    (n, ...) float32
+        ``c`` itself (or, for an array too small for the table, a new one).
+    """
+    if c.size < _TABLE_FROM:
+        return linear_to_srgb(c)
+    for top in range(0, c.shape[0], band_rows):
+        c[top:top + band_rows] = _linear_to_srgb_table(c[top:top + band_rows])
+    return c
+
+
+def _linear_to_srgb_table(c: np.ndarray) -> np.ndarray:
+    """The table form of :func:`linear_to_srgb` (elementwise: any part of an array converts to
+    that part of the whole's result)."""
     x = np.clip(c, 0.0, 1.0) * np.float32(_LUT_SIZE - 1)
     i = np.minimum(x.astype(np.int32), _LUT_SIZE - 2)
     f = x - i.astype(np.float32)

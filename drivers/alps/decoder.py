@@ -32,18 +32,31 @@ _DPI = {int(Resolution.from_dpi(d)): d for d in (300, 600, 1200)}
 
 @dataclass
 class DecodedPass:
-    """One pass read back: ink name, select code, flag, plane (page_length, page_width) bool.
+    """One pass read back: ink name, select code, flag, and its dots.
 
+    The dots are kept as the rows came, 8 to a byte (``packed``, (page_length,
+    ceil(page_width / 8)) uint8, MSB first): an A4 pass at 600 dpi is 3.8 MB, not 30 MB as bool.
+    :attr:`plane` unpacks the whole (page_length, page_width) bool plane, :meth:`rows` a band.
     ``v_row`` is the row sent with ``V`` (the image's final row), None when the pass has none.
     """
 
     ink: str
     code: int
     flag: int
-    plane: np.ndarray
+    packed: np.ndarray
+    width: int
     offset: int
     data_rows: int = 0
     v_row: int | None = None
+
+    @property
+    def plane(self) -> np.ndarray:
+        """(page_length, page_width) bool, True = deposit (unpacked on every use)."""
+        return self.rows(0, self.packed.shape[0])
+
+    def rows(self, r0: int, r1: int) -> np.ndarray:
+        """(r1 - r0, page_width) bool: rows ``r0:r1`` of the plane, unpacked."""
+        return np.unpackbits(self.packed[r0:r1], axis=1, count=self.width).view(bool)
 
 
 @dataclass
@@ -142,9 +155,7 @@ class _State:
         self.phase, self.start_param = "raster", t.values[0]
 
     def finish_pass(self) -> None:
-        if self.packed is not None:
-            bits = np.unpackbits(self.packed, axis=1, count=self.width)
-            self.passes[-1].plane = bits.astype(bool)
+        """The current pass is over (its rows are in its DecodedPass): no rows until a select."""
         self.packed = None
 
     def select(self, t: Token) -> None:
@@ -156,9 +167,9 @@ class _State:
         if code not in self.codes:
             raise RglError(t.offset, f"unknown select code 0x{code:02X}")
         self.finish_pass()
-        self.passes.append(DecodedPass(self.codes[code], code, flag, np.zeros((0, 0), bool),
+        self.packed = np.zeros((self.length, (self.width + 7) // 8), np.uint8)  # filled row by row
+        self.passes.append(DecodedPass(self.codes[code], code, flag, self.packed, self.width,
                                        t.offset))
-        self.packed = np.zeros((self.length, (self.width + 7) // 8), np.uint8)
         self.row, self.comp, self.v_seen, self.pending_backfeed = 0, None, False, False
 
     def raster(self, t: Token) -> None:
@@ -244,7 +255,8 @@ def decode_job(data: bytes, *, select_codes: Mapping[str, int] | None = None) ->
     Returns
     -------
     DecodedJob
-        Planes are (page_length_dots, page_width_dots) bool, True = deposit.
+        Planes are (page_length_dots, page_width_dots) bool, True = deposit (kept packed:
+        :class:`DecodedPass`).
 
     Raises
     ------

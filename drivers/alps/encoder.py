@@ -20,22 +20,31 @@ so each pass's first data row carries it; rows go out with ``W``, except the ima
 (row ``H - 1`` of the plane), which goes out with ``V`` (``last_row``) when it holds data: as
 ppmtomd 1.6 does, a pass whose last row is blank has no ``V`` at all (``V`` is not moved up to
 the last data row); trailing blank rows are never sent.
+
+Bands: each pass's plane is read :data:`BAND_ROWS` rows at a time (:meth:`Pass.bands
+<drivers.alps.job.Pass.bands>`: slices of an array, or the bands a
+:class:`~drivers.alps.job.BandedPlane` makes as they are asked for), and the row rules run on
+one band after the other with what they carry (:class:`_RowState`: the count of blank rows not
+yet skipped, the compression mode in force, the plane's final row for ``V``), so the bytes are
+the same for every band size, one row or the whole plane (``band_rows=None``), and memory holds
+one band of one pass.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.alps.job import AlpsJob
+from drivers.alps.job import BAND_ROWS, AlpsJob, BandedPlane, Pass
 from drivers.alps.opcodes import (CASSETTE_BARCODE, LAST_PASS_FLAG, MEDIA, PAPER, PROCESS_INKS,
                                   RESOLUTION_STRAY_NUL, SELECT_CODE, Compression, Resolution,
                                   TransferMode, command_bytes)
 from drivers.alps.packbits import packbits_rows
 
 __all__ = ["encode_job", "encode_rows", "cassette_list", "transfer_mode_for", "MAX_CASSETTES",
-           "MAX_PASSES", "COLOUR_PLANE_MAX_PASSES"]
+           "MAX_PASSES", "COLOUR_PLANE_MAX_PASSES", "BAND_ROWS"]
 
 MAX_CASSETTES = 7
 #: A sheet has at most 7 passes (ppmtomd refuses more printing colours; 7 cassettes at most).
@@ -82,12 +91,11 @@ def _check(job: AlpsJob, codes: Mapping[str, int]) -> None:
     for k, p in enumerate(job.passes):
         if p.ink not in codes:
             raise ValueError(f"pass {k}: unknown ink {p.ink!r}; known: {', '.join(codes)}")
-        plane = np.asarray(p.plane)
-        if plane.dtype != bool or plane.ndim != 2:
-            raise ValueError(f"pass {k} ({p.ink}): plane must be a 2-D bool array, got "
-                             f"{plane.dtype} {plane.shape}")
-        if plane.shape[1] != job.page_width_dots or plane.shape[0] > job.page_length_dots:
-            raise ValueError(f"pass {k} ({p.ink}): plane {plane.shape} does not fit the page "
+        if not isinstance(p.plane, BandedPlane):          # a banded plane's bands are checked
+            _check_band(np.asarray(p.plane), k, p.ink)    # as they are made
+        shape = tuple(p.shape)
+        if len(shape) != 2 or shape[1] != job.page_width_dots or shape[0] > job.page_length_dots:
+            raise ValueError(f"pass {k} ({p.ink}): plane {shape} does not fit the page "
                              f"({job.page_length_dots} rows x {job.page_width_dots} dots)")
     spot = sorted({p.ink for p in job.passes} - PROCESS_INKS)
     if spot and job.dpi != 600:
@@ -115,13 +123,94 @@ def _check(job: AlpsJob, codes: Mapping[str, int]) -> None:
                          "(colourPlane 0x04 or multiPlane 0x08 only: both select each pass)")
 
 
-def encode_rows(plane: np.ndarray) -> bytes:
+def _check_band(band: np.ndarray, k: int, ink: str, cols: int | None = None) -> None:
+    """Raise ValueError unless ``band`` is 2-D bool (and ``cols`` wide, when given)."""
+    if band.dtype != bool or band.ndim != 2 or (cols is not None and band.shape[1] != cols):
+        raise ValueError(f"pass {k} ({ink}): plane must be a 2-D bool array"
+                         f"{'' if cols is None else f' of {cols} dots'}, got {band.dtype} "
+                         f"{band.shape}")
+
+
+@dataclass
+class _RowState:
+    """What the row rules carry from one band of a pass to the next."""
+
+    last_row: int                    # the plane's final row: sent with V when it holds data
+    next_row: int = 0                # the plane row the next band starts at
+    last_sent: int = -1              # the last data row sent; blank rows since then are counted
+    mode: int | None = None          # compression in force (unset at the start of every pass)
+
+
+def _band_commands(band: np.ndarray, state: _RowState) -> bytes:
+    """The row commands of the next band of a pass's rows (the rules of the module docstring).
+
+    Parameters
+    ----------
+    band : (n, cols) bool
+        Plane rows ``state.next_row`` to ``state.next_row + n - 1``; True = deposit.
+    state : _RowState
+        Updated for the next band.
+
+    Returns
+    -------
+    bytes
+        Compression / skip / ``W`` / ``V`` commands of the band's data rows (a blank row is only
+        counted, in ``state``, until a data row follows).
+    """
+    packed = np.packbits(band, axis=1)             # MSB first
+    top = state.next_row
+    state.next_row += packed.shape[0]
+    nonzero = packed != 0
+    data_rows = np.flatnonzero(nonzero.any(axis=1))
+    if data_rows.size == 0:
+        return b""
+    ends = packed.shape[1] - np.argmax(nonzero[:, ::-1], axis=1)  # trim trailing zero bytes
+    # every data row PackBits-encoded at once (byte for byte packbits_encode), then per row
+    # the shorter form: packed only when strictly shorter than the trimmed raw row
+    packed_rows, offsets = packbits_rows(packed[data_rows], ends[data_rows])
+    out: list[bytes] = []
+    for k, i in enumerate(data_rows.tolist()):
+        a, b = int(offsets[k]), int(offsets[k + 1])
+        if b - a < ends[i]:
+            mode, body = Compression.PACKBITS, packed_rows[a:b]
+        else:
+            mode, body = Compression.RAW, packed[i, :ends[i]].tobytes()
+        if mode != state.mode:
+            out.append(command_bytes("compression", mode, 0))
+            state.mode = mode
+        row = top + i
+        if row - state.last_sent > 1:
+            out.append(command_bytes("skip_rows", row - state.last_sent - 1))
+        out.append(command_bytes("last_row" if row == state.last_row else "row", payload=body))
+        state.last_sent = row
+    return b"".join(out)
+
+
+def _pass_rows(p: Pass, k: int, band_rows: int | None) -> bytes:
+    """The row commands of pass ``k`` (no select), its plane read ``band_rows`` rows at a time."""
+    rows, cols = p.shape
+    state = _RowState(last_row=rows - 1)
+    out = []
+    for band in p.bands(band_rows):
+        band = np.asarray(band)
+        _check_band(band, k, p.ink, cols)
+        out.append(_band_commands(band, state))
+    if state.next_row != rows:
+        raise ValueError(f"pass {k} ({p.ink}): its bands hold {state.next_row} rows, its plane "
+                         f"{rows}")
+    return b"".join(out)
+
+
+def encode_rows(plane: np.ndarray | BandedPlane, band_rows: int | None = None) -> bytes:
     """The row commands of one pass (no select).
 
     Parameters
     ----------
-    plane : (rows, cols) bool
+    plane : (rows, cols) bool, or BandedPlane
         True = deposit; row 0 is the top of the sheet.
+    band_rows : int, optional
+        Read the plane this many rows at a time (the bytes are the same for every value);
+        None: the whole plane at once.
 
     Returns
     -------
@@ -129,48 +218,28 @@ def encode_rows(plane: np.ndarray) -> bytes:
         Compression / skip / ``W`` / ``V`` commands; empty for a blank plane. ``V`` only on
         row ``rows - 1``, and only when that row holds data (ppmtomd 1.6).
     """
-    packed = np.packbits(np.asarray(plane, dtype=bool), axis=1)   # MSB first
-    nonzero = packed != 0
-    data_rows = np.flatnonzero(nonzero.any(axis=1))
-    if data_rows.size == 0:
-        return b""
-    ends = packed.shape[1] - np.argmax(nonzero[:, ::-1], axis=1)  # trim trailing zero bytes
-    last = packed.shape[0] - 1                     # the image's final row: V (if it has data)
-    # every data row PackBits-encoded at once (byte for byte packbits_encode), then per row
-    # the shorter form: packed only when strictly shorter than the trimmed raw row
-    packed_rows, offsets = packbits_rows(packed[data_rows], ends[data_rows])
-    out: list[bytes] = []
-    mode, prev = None, -1
-    for k, r in enumerate(data_rows.tolist()):
-        a, b = int(offsets[k]), int(offsets[k + 1])
-        if b - a < ends[r]:
-            m, body = Compression.PACKBITS, packed_rows[a:b]
-        else:
-            m, body = Compression.RAW, packed[r, :ends[r]].tobytes()
-        if m != mode:
-            out.append(command_bytes("compression", m, 0))
-            mode = m
-        if r - prev > 1:
-            out.append(command_bytes("skip_rows", r - prev - 1))
-        out.append(command_bytes("last_row" if r == last else "row", payload=body))
-        prev = r
-    return b"".join(out)
+    return _pass_rows(Pass("", plane), 0, band_rows)
 
 
 def encode_job(job: AlpsJob, *, stray_nul: bool = True,
-               select_codes: Mapping[str, int] | None = None) -> bytes:
+               select_codes: Mapping[str, int] | None = None,
+               band_rows: int | None = BAND_ROWS) -> bytes:
     """Serialise a job to RGL bytes.
 
     Parameters
     ----------
     job : AlpsJob
-        Planes are (rows <= page_length_dots, page_width_dots) bool in sheet coordinates.
+        Planes are (rows <= page_length_dots, page_width_dots) bool in sheet coordinates:
+        arrays, or :class:`~drivers.alps.job.BandedPlane` made band by band as they are read.
     stray_nul : bool
         Send ppmtomd's NUL after the resolution command (every golden has it; the OEM driver
         does not).
     select_codes : mapping, optional
         Extra ink name -> select code entries (e.g. a verified ``"based-white"`` code from a
         printer profile); :data:`~drivers.alps.opcodes.SELECT_CODE` otherwise.
+    band_rows : int, optional
+        Rows of a pass read (and, for a banded plane, made) at a time: memory holds one band of
+        one pass; the bytes are the same for every value. None: each plane whole at once.
 
     Returns
     -------
@@ -206,7 +275,7 @@ def encode_job(job: AlpsJob, *, stray_nul: bool = True,
         if k:
             out.append(command_bytes("backfeed", 0, 0))
         out.append(command_bytes("select_pass", codes[p.ink], LAST_PASS_FLAG if k == last else 0))
-        out.append(encode_rows(p.plane))
+        out.append(_pass_rows(p, k, band_rows))
     out += [command_bytes("end_raster"), command_bytes("eject"), command_bytes("leave_rgl"),
             command_bytes("reset")]
     return b"".join(out)

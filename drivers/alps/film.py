@@ -28,7 +28,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from drivers.alps.decoder import DecodedJob
-from fab.colour import linear_to_srgb
+from fab.colour import linear_to_srgb_in_place
 
 __all__ = ["render_film", "render_reflected", "square_dpi", "RIBBON_TRANSMITTANCE",
            "WHITE_TRANSMITTANCE", "WHITE_REFLECTANCE", "WHITE_INKS"]
@@ -85,7 +85,8 @@ def _render(decoded: DecodedJob, dpi_out: int | None, box: Box | None,
 
     Every combination of passes is evaluated once into a table indexed by the dot's pass bits,
     then each strip is looked up, box-filtered (linear light) to ``dpi_out`` and stored, so a
-    downsampled page never exists at full resolution. Output pixels are square: a 1200 x 600
+    downsampled page never exists at full resolution; the result is turned into sRGB in place,
+    strip by strip (the temporaries of one strip, not of the whole picture). Output pixels are square: a 1200 x 600
     job averages ``1200 / dpi_out`` dots across and ``600 / dpi_out`` rows down per pixel.
     """
     r0, c0, rows, cols = box or (0, 0, decoded.page_length_dots, decoded.page_width_dots)
@@ -102,7 +103,7 @@ def _render(decoded: DecodedJob, dpi_out: int | None, box: Box | None,
         n = min(step, rows - top)
         code = np.zeros((n, cols), np.uint16)
         for k, p in enumerate(decoded.passes):
-            code |= p.plane[r0 + top:r0 + top + n, c0:c0 + cols].astype(np.uint16) << k
+            code |= p.rows(r0 + top, r0 + top + n)[:, c0:c0 + cols].astype(np.uint16) << k
         if fy * fx > 1:
             # per output pixel, count the dots of each pass combination, then mix the table:
             # the box filter without ever expanding the strip to RGB at full resolution
@@ -113,7 +114,7 @@ def _render(decoded: DecodedJob, dpi_out: int | None, box: Box | None,
         else:
             lin = lut[code]
         out[top // fy:(top + n) // fy] = lin
-    return np.asarray(linear_to_srgb(out), dtype=np.float32)
+    return linear_to_srgb_in_place(out)
 
 
 def render_film(decoded: DecodedJob, dpi_out: int | None = None, *,

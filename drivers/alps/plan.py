@@ -21,26 +21,153 @@ the colour. Colour is separated at the layer's own pixels with the ribbon model 
 :mod:`drivers.alps.film` (the separation inverts ``render_reflected``), the coverage is resampled
 bilinearly to dots and halftoned, one seed per ink. Registration crosses, the corner bracket and
 the layer label go into every pass.
+
+**Band by band.** An A4 page is 4800 x 6372 dots per pass (30 MB as bool, 5 passes or more with
+repeated white), so the sheet is never made whole: :func:`plan_layer` does the work at the
+layer's pixels once (the ink mask,
+the separation, and the coverage filled and filtered for bilinear resampling,
+:func:`drivers.raster.sheet.bilinear_prefilter`: a float32 layer per colour ink), and each pass's
+plane is a :class:`~drivers.alps.job.BandedPlane` whose bands of page rows are made when the
+encoder reads them (:data:`~drivers.alps.encoder.BAND_ROWS` rows at a time): the dots of those
+rows (nearest mask, bilinear coverage, halftone), the white's choke from the mask rows around
+the band (a halo of ``choke_dots`` rows), the marks and label drawn into the band's rows
+(:class:`~drivers.raster.sheet.SheetMarks`), placed (:func:`~drivers.raster.sheet.place`). Every
+band is those rows of the whole sheet, exactly: blue noise thresholds each band against its rows
+of the whole tile's mask, and error diffusion reads the tile's coverage once for its nonzero box
+and then diffuses band after band with the error row carried between them
+(:func:`drivers.raster.halftone.halftone_bands`). The coverage fractions are counted band by
+band as the passes are encoded; :attr:`LayerPlan.planes` makes whole planes, for tests and
+pictures only.
 """
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from dataclasses import dataclass, field
+from functools import cached_property
 from typing import Any
 
 import numpy as np
 
-from drivers.alps.encoder import MAX_PASSES, cassette_list, encode_job, transfer_mode_for
+from drivers.alps.encoder import (BAND_ROWS, MAX_PASSES, cassette_list, encode_job,
+                                  transfer_mode_for)
 from drivers.alps.film import RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE
-from drivers.alps.job import AlpsJob, Pass
+from drivers.alps.job import AlpsJob, BandedPlane, Pass
 from drivers.alps.opcodes import SELECT_CODE, TransferMode
 from drivers.raster import sheet
-from drivers.raster.halftone import halftone as do_halftone
+from drivers.raster.halftone import halftone_bands
 from drivers.raster.separation import separate_uint8
 
 __all__ = ["LayerPlan", "plan_layer", "pass_inks", "COLOUR_ORDER"]
 
 COLOUR_ORDER = ("cyan", "magenta", "yellow", "black")
+
+Rows = tuple[int, int]
+
+
+@dataclass(frozen=True)
+class _LayerSheet:
+    """One layer's sheet, held at the layer's pixels, made any band of page rows at a time.
+
+    Attributes
+    ----------
+    layout : SheetLayout
+    pitch_mm : float
+        Layer pixel size, mm.
+    ink : (H, W) bool
+        Layer pixels with ink (alpha >= 128).
+    coverage : dict colour ink -> (H, W) float32
+        Separated coverage (0 where there is no ink), filled and filtered for bilinear
+        resampling; empty when the layer has no ink or the sheet no colour ink.
+    colour_inks : tuple of str
+    white_ink : str or None
+        ``"white"`` / ``"based-white"``, or None without white passes.
+    choke_dots : int
+    method : str
+        Halftone name.
+    seeds : dict colour ink -> int
+    marks : SheetMarks
+    """
+
+    layout: sheet.SheetLayout
+    pitch_mm: float
+    ink: np.ndarray
+    coverage: dict[str, np.ndarray]
+    colour_inks: tuple[str, ...]
+    white_ink: str | None
+    choke_dots: int
+    method: str
+    seeds: dict[str, int]
+    marks: sheet.SheetMarks
+
+    @property
+    def inks(self) -> tuple[str, ...]:
+        """The distinct inks of the sheet: the colour inks, then the white."""
+        return self.colour_inks + ((self.white_ink,) if self.white_ink else ())
+
+    @property
+    def _tile_shape(self) -> tuple[int, int]:
+        return self.layout.tile_rows, self.layout.tile_cols
+
+    def _window(self, rows: Rows) -> sheet.RowWindow:
+        return sheet.RowWindow(rows, 0, self.ink.shape[0])
+
+    def mask_rows(self, rows: Rows) -> np.ndarray:
+        """(n, tile_cols) bool: tile rows ``rows`` of the ink mask (nearest layer pixel)."""
+        L = self.layout
+        return sheet.resample_nearest(self.ink, self.pitch_mm, self._tile_shape,
+                                      (L.row_dpi, L.col_dpi), fill=False,
+                                      window=self._window(rows))
+
+    def white_rows(self, rows: Rows) -> np.ndarray:
+        """(n, tile_cols) bool: tile rows ``rows`` of the white, the mask choked by
+        ``choke_dots``, from the mask rows within ``choke_dots`` of them."""
+        d = int(self.choke_dots)
+        grown = (max(0, rows[0] - d), min(self.layout.tile_rows, rows[1] + d))
+        choked = sheet.choke(self.mask_rows(grown), d)
+        return choked[rows[0] - grown[0]:rows[1] - grown[0]]
+
+    def coverage_rows(self, ink: str, rows: Rows) -> np.ndarray:
+        """(n, tile_cols) float32: tile rows ``rows`` of ``ink``'s coverage, 0 off the mask."""
+        L = self.layout
+        dots = sheet.bilinear_rows(self.coverage[ink], self.pitch_mm, self._tile_shape,
+                                   (L.row_dpi, L.col_dpi), self._window(rows))
+        return dots * self.mask_rows(rows)
+
+    def tile_bands(self, ink: str, windows: list[Rows]) -> Iterator[np.ndarray]:
+        """The tile's dots of ``ink`` in ``windows`` (consecutive tile rows, top to bottom)."""
+        if ink == self.white_ink:
+            return (self.white_rows(w) for w in windows)
+        if ink not in self.coverage:                   # no ink on the layer: no colour dots
+            return (np.zeros((w[1] - w[0], self.layout.tile_cols), bool) for w in windows)
+        dots = halftone_bands(lambda: (self.coverage_rows(ink, w) for w in windows),
+                              self.method, self.seeds[ink])
+        return (d & self.mask_rows(w) for d, w in zip(dots, windows))
+
+    def page_bands(self, ink: str, band_rows: int,
+                   dot_counts: dict[str, int]) -> Iterator[np.ndarray]:
+        """The page's plane of ``ink`` in bands of ``band_rows`` page rows, top to bottom.
+
+        Once every band is made, the tile's dots of ``ink`` (marks excluded) are recorded in
+        ``dot_counts`` (if they are not there already).
+        """
+        L = self.layout
+        pages = [(a, min(a + band_rows, L.page_rows)) for a in range(0, L.page_rows, band_rows)]
+        windows = [sheet.tile_rows_in(L, rows) for rows in pages]
+        tiles = self.tile_bands(ink, [w for w in windows if w[0] < w[1]])
+        empty = np.zeros((0, L.tile_cols), bool)
+        dots = 0
+        for rows, (t0, t1) in zip(pages, windows):
+            tile = next(tiles) if t0 < t1 else empty
+            dots += int(np.count_nonzero(tile))
+            yield sheet.place(tile, L, self.marks.rows(*rows), rows)
+        dot_counts.setdefault(ink, dots)
+
+    def count_dots(self, ink: str, band_rows: int = BAND_ROWS) -> int:
+        """The tile's dots of ``ink`` (marks excluded), counted band by band."""
+        L = self.layout
+        windows = [(a, min(a + band_rows, L.tile_rows)) for a in range(0, L.tile_rows, band_rows)]
+        return sum(int(np.count_nonzero(t)) for t in self.tile_bands(ink, windows))
 
 
 @dataclass
@@ -50,29 +177,50 @@ class LayerPlan:
     Attributes
     ----------
     job : AlpsJob
-        Ready for :func:`drivers.alps.encoder.encode_job` (use :meth:`encode`).
-    planes : dict ink -> (page_rows, page_cols) bool
-        The halftoned plane of each ink in sheet coordinates, marks included (white once, though
-        it is printed ``white_passes`` times).
+        Ready for :func:`drivers.alps.encoder.encode_job` (use :meth:`encode`); every pass's
+        plane is a :class:`~drivers.alps.job.BandedPlane`, made band by band as it is encoded.
     tile_box_dots : (row0, col0, rows, cols)
         Where the tile lies on the sheet.
-    coverage : dict ink -> float
-        Fraction of the tile's dots each ink deposits (marks excluded), per pass.
     layout : SheetLayout
     select_codes : dict
         Extra select codes the job needs (``based-white``); pass them to encoder and decoder.
     """
 
     job: AlpsJob
-    planes: dict[str, np.ndarray]
     tile_box_dots: tuple[int, int, int, int]
-    coverage: dict[str, float]
     layout: sheet.SheetLayout
-    select_codes: dict[str, int] = field(default_factory=dict)
+    select_codes: dict[str, int]
+    _sheet: _LayerSheet = field(repr=False)
+    _dot_counts: dict[str, int] = field(default_factory=dict, repr=False)
 
     def encode(self, **kwargs: Any) -> bytes:
-        """``encode_job(self.job, select_codes=self.select_codes, **kwargs)``."""
+        """``encode_job(self.job, select_codes=self.select_codes, **kwargs)``: the passes are
+        made and encoded band by band (``band_rows``, default
+        :data:`~drivers.alps.encoder.BAND_ROWS`), and their dots counted for :attr:`coverage`."""
         return encode_job(self.job, select_codes=self.select_codes, **kwargs)
+
+    @property
+    def coverage(self) -> dict[str, float]:
+        """ink -> fraction of the tile's dots it deposits (marks excluded), per pass.
+
+        Counted band by band: by :meth:`encode` on the way, or else by a pass of its own.
+        """
+        for ink in self._sheet.inks:
+            if ink not in self._dot_counts:
+                self._dot_counts[ink] = self._sheet.count_dots(ink)
+        area = self.layout.tile_rows * self.layout.tile_cols
+        return {ink: self._dot_counts[ink] / area for ink in self._sheet.inks}
+
+    @cached_property
+    def planes(self) -> dict[str, np.ndarray]:
+        """ink -> (page_rows, page_cols) bool: the halftoned plane of each ink in sheet
+        coordinates, marks included (white once, though it is printed ``white_passes`` times).
+
+        Made whole on first use and kept (about 30 MB an ink on A4 at 600 dpi): for tests and
+        pictures; printing never needs it.
+        """
+        planes = {p.ink: p.plane for p in self.job.passes}
+        return {ink: np.asarray(planes[ink]) for ink in self._sheet.inks}
 
 
 def _check(printer: Any, inks: tuple[str, ...], mirror: bool) -> str:
@@ -117,6 +265,9 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
                halftone: str | None = None) -> LayerPlan:
     """Plan one layer image as one printed sheet.
 
+    The work at the layer's pixels is done here; the sheet's dots are made band by band when
+    the plan is encoded (see the module docstring).
+
     Parameters
     ----------
     rgba : (H, W, 4) uint8
@@ -141,44 +292,53 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
     if rgba.ndim != 3 or rgba.shape[2] != 4 or rgba.dtype != np.uint8:
         raise ValueError(f"layer must be (H, W, 4) uint8, got {rgba.shape} {rgba.dtype}")
     mirror = bool(printer.mirror if mirror is None else mirror)
-    method = halftone or printer.halftone
     inks = tuple(i for i in COLOUR_ORDER if i in printer.colour_inks)
     inks += tuple(i for i in printer.colour_inks if i not in inks)
     white_ink = _check(printer, tuple(printer.colour_inks), mirror)
     layout = sheet.layout_sheet(tile.width_mm, tile.height_mm, printer.dpi, printer.paper, mirror)
-    shape, dpi = (layout.tile_rows, layout.tile_cols), printer.dpi
-    pitch = (layout.row_dpi, layout.col_dpi)       # 1200 dpi is 1200 across, 600 rows per inch
-
     ink = rgba[..., 3] >= 128
-    mask = sheet.resample_nearest(ink, pixel_pitch_mm, shape, pitch, fill=False)
-    tile_planes: dict[str, np.ndarray] = {}
-    if inks and mask.any():
-        # each distinct colour is separated once; the coverage is kept where there is ink
-        cov = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
-        stack = np.where(ink[..., None], np.stack([cov[i] for i in inks], axis=-1),
-                         np.float32(0))
-        dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, pitch, valid=ink,
-                                       channels_first=True)
-        for k, name in enumerate(inks):
-            seed = 1000 * layer_index + SELECT_CODE[name]
-            tile_planes[name] = do_halftone(dots[k] * mask, method, seed) & mask
-    else:
-        tile_planes = {name: np.zeros(shape, bool) for name in inks}
-    if printer.white_passes:
-        tile_planes[white_ink] = sheet.choke(mask, printer.choke_dots)
-
-    marks = sheet.marks_plane(layout, f"layer {layer_index}  {tile.id}",
-                              registration=bool(printer.registration_marks))
-    planes = {name: sheet.place(p, layout, marks) for name, p in tile_planes.items()}
+    layer = _LayerSheet(
+        layout, float(pixel_pitch_mm), ink,
+        _coverage(rgba, ink, inks, pixel_pitch_mm, (layout.row_dpi, layout.col_dpi)), inks,
+        white_ink if printer.white_passes else None, int(printer.choke_dots),
+        halftone or printer.halftone,
+        {name: 1000 * layer_index + SELECT_CODE[name] for name in inks},
+        sheet.SheetMarks(layout, f"layer {layer_index}  {tile.id}",
+                         registration=bool(printer.registration_marks)))
+    dot_counts: dict[str, int] = {}
     order = pass_inks(printer, mirror)
-    passes = [Pass(name, planes[name]) for name in order]
+    passes = [Pass(name, _banded_plane(layer, name, dot_counts)) for name in order]
 
     mode = transfer_mode_for(len(order))           # multiPlane past 4 passes, as ppmtomd
     select_codes = ({white_ink: int(printer.based_white_code)} if white_ink != "white"
                     and printer.white_passes else {})
-    job = AlpsJob(dpi=dpi, media=printer.media, paper=printer.paper,
+    job = AlpsJob(dpi=printer.dpi, media=printer.media, paper=printer.paper,
                   page_width_dots=layout.page_cols, page_length_dots=layout.page_rows,
                   passes=passes, transfer_mode=mode,
                   cassettes=cassette_list(order) if mode == TransferMode.MULTI_PLANE else [])
-    coverage = {name: np.count_nonzero(p) / p.size for name, p in tile_planes.items()}
-    return LayerPlan(job, planes, layout.tile_box, coverage, layout, select_codes)
+    return LayerPlan(job, layout.tile_box, layout, select_codes, layer, dot_counts)
+
+
+def _coverage(rgba: np.ndarray, ink: np.ndarray, inks: tuple[str, ...], pitch_mm: float,
+              dpi: tuple[float, float]) -> dict[str, np.ndarray]:
+    """Colour ink -> (H, W) float32 coverage, 0 where there is no ink, ready for bilinear rows.
+
+    Each distinct colour is separated once; the pixels without ink then take the coverage of
+    the nearest inked pixel (so edges are not pulled towards 0) and the layer is box-filtered
+    where a dot spans more than 1.5 pixels (:func:`drivers.raster.sheet.bilinear_prefilter`).
+    Empty without colour inks or without ink on the layer.
+    """
+    if not inks or not ink.any():
+        return {}
+    separated = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
+    nearest = sheet.nearest_valid(ink)
+    return {name: sheet.bilinear_prefilter(np.where(ink, separated.pop(name), np.float32(0)),
+                                           pitch_mm, dpi, nearest)
+            for name in inks}
+
+
+def _banded_plane(layer: _LayerSheet, ink: str, dot_counts: dict[str, int]) -> BandedPlane:
+    """The page plane of ``ink``, made band by band (its tile dots counted into ``dot_counts``)."""
+    L = layer.layout
+    return BandedPlane((L.page_rows, L.page_cols),
+                       lambda band_rows: layer.page_bands(ink, band_rows, dot_counts))

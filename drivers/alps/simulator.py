@@ -97,9 +97,10 @@ class PrintRecord:
 
     Appended to ``printed`` (pictured when asked) or ``failed`` when the simulated printing
     starts. ``reflected`` and ``film`` are (H, W, 3) uint8 sRGB, as written to the PNGs.
-    ``decoded`` (the sheet's planes at the printer's dots, about 150 MB for an A4 sheet) is kept
-    for the :data:`KEEP_DECODED` most recent printed records only, then set to None: the
-    ``data`` decode again (:func:`drivers.alps.decoder.decode_job`).
+    ``decoded`` (the sheet's planes at the printer's dots, kept packed 8 dots a byte: about
+    19 MB for a 5-pass A4 sheet) is kept for the :data:`KEEP_DECODED` most recent printed
+    records only, then set to None: the ``data`` decode again
+    (:func:`drivers.alps.decoder.decode_job`).
     """
 
     index: int

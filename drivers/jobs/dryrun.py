@@ -28,6 +28,8 @@ __all__ = ["printed_layer_rgba", "resample_printed", "resample_premultiplied", "
 #: Larger side of an assembled view's thumbnail on the sheet, and of a tile's, pixels.
 THUMB_MAX = 256
 TILE_THUMB_MAX = 128
+#: Rows of printed dots turned into linear, premultiplied colour at once.
+_BAND_ROWS = 512
 
 
 def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
@@ -63,7 +65,7 @@ def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
     passes = [p for p in decoded.passes if p.ink in WHITE_INKS] or list(decoded.passes)
     mask = np.zeros((rows, cols), bool)
     for p in passes:
-        mask |= np.asarray(p.plane[r0:r0 + rows, c0:c0 + cols], bool)
+        mask |= p.rows(r0, r0 + rows)[:, c0:c0 + cols]
     return resample_printed(render_reflected(decoded, box=(r0, c0, rows, cols)), mask, shape)
 
 
@@ -86,9 +88,13 @@ def resample_printed(rgb: np.ndarray, coverage: np.ndarray, shape: tuple[int, in
         (un-premultiplied), 0 where A is 0.
     """
     h, w = (int(v) for v in shape)
-    cover = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
-    lin = srgb_to_linear(np.asarray(rgb, dtype=np.float32))
-    premul = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
+    premul = np.empty(np.shape(rgb)[:2] + (4,), np.float32)
+    for top in range(0, premul.shape[0], _BAND_ROWS):    # the temporaries of one band of dots
+        band = slice(top, top + _BAND_ROWS)
+        cover = np.clip(np.asarray(coverage[band], dtype=np.float32), 0.0, 1.0)
+        premul[band, :, :3] = srgb_to_linear(np.asarray(rgb[band], dtype=np.float32))
+        premul[band, :, :3] *= cover[..., None]
+        premul[band, :, 3] = cover
     return resample_premultiplied(area_resize(premul, h, w))
 
 

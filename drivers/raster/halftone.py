@@ -22,17 +22,25 @@ Two methods, chosen by name through :data:`HALFTONES` (``printer.halftone``):
 
 Blue noise is the default because of those two properties; error diffusion is the choice for
 fine texture on large smooth areas.
+
+**Bands.** :func:`halftone_bands` halftones a plane given as bands of rows, top to bottom, and
+gives exactly the dots :func:`halftone` makes of the whole plane, so a sheet can be made a band
+at a time in bounded memory: blue noise thresholds each band against its rows of the whole
+plane's tiled mask (``row0``); error diffusion (:class:`ErrorDiffusion`) first reads the bands
+once for the plane's nonzero box, then diffuses them in order with the error row carried from
+one band to the next.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["error_diffuse", "blue_noise_threshold", "blue_noise_levels", "blue_noise_mask",
-           "halftone", "HALFTONES", "DEFAULT"]
+__all__ = ["error_diffuse", "ErrorDiffusion", "nonzero_box", "blue_noise_threshold",
+           "blue_noise_levels", "blue_noise_mask", "halftone", "halftone_bands", "HALFTONES",
+           "DEFAULT"]
 
 DEFAULT = "blue-noise"
 
@@ -51,25 +59,102 @@ def error_diffuse(coverage: np.ndarray) -> np.ndarray:
         True where a dot is deposited; the mean follows the coverage. Where coverage is 0 no dot
         is ever set (the incoming error stays below the 0.5 threshold).
     """
-    full = np.clip(np.asarray(coverage, dtype=np.float64), 0.0, 1.0)
-    out_full = np.zeros(full.shape, dtype=bool)
-    rows, cols = np.flatnonzero(full.any(1)), np.flatnonzero(full.any(0))
-    if rows.size == 0:
-        return out_full
-    box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]   # the image edge absorbs error
-    cov, out = full[box], out_full[box]
-    h, w = cov.shape
-    carry = np.zeros(w)
-    values = [0.0] * w
-    for y in range(h):
-        row = cov[y] + carry
+    full = _clipped(coverage)
+    return ErrorDiffusion(nonzero_box([full])).rows(full)
+
+
+def _clipped(coverage: np.ndarray) -> np.ndarray:
+    """Coverage as error diffusion reads it: float64, clipped to [0, 1]."""
+    return np.clip(np.asarray(coverage, dtype=np.float64), 0.0, 1.0)
+
+
+Box = tuple[int, int, int, int]
+
+
+def nonzero_box(bands: Iterable[np.ndarray]) -> Box | None:
+    """The bounding box of the nonzero (clipped) coverage of a plane given as bands of rows.
+
+    Parameters
+    ----------
+    bands : iterable of (n_k, W) float
+        The plane's rows, top to bottom.
+
+    Returns
+    -------
+    (row0, row1, col0, col1) or None
+        Rows ``row0:row1`` and columns ``col0:col1`` of the plane hold all its nonzero values;
+        None when there is none.
+    """
+    top, first, last, cols = 0, None, None, None
+    for band in bands:
+        nonzero = _clipped(band) != 0
+        rows = np.flatnonzero(nonzero.any(1))
+        if rows.size:
+            first = top + int(rows[0]) if first is None else first
+            last = top + int(rows[-1])
+            any_col = nonzero.any(0)
+            cols = any_col if cols is None else cols | any_col
+        top += band.shape[0]
+    if first is None:
+        return None
+    c = np.flatnonzero(cols)
+    return first, last + 1, int(c[0]), int(c[-1]) + 1
+
+
+class ErrorDiffusion:
+    """Floyd-Steinberg with serpentine scanning, fed a plane's rows top to bottom in bands.
+
+    Only the plane's nonzero box is diffused (its edge absorbs error, as the image edge does),
+    so the box of the whole plane must be known first (:func:`nonzero_box`); the error carried
+    to the next row is kept between bands, so any split into bands gives the dots of the
+    whole plane. Row by row: the sequential part (the 7/16 carried to the next pixel) is a
+    tight scalar loop over Python floats, the 3/16, 5/16, 1/16 spread to the next row is
+    numpy; rows with neither coverage nor incoming error are skipped.
+
+    Parameters
+    ----------
+    box : (row0, row1, col0, col1) or None
+        The nonzero box of the whole plane (None: no dots at all).
+    """
+
+    def __init__(self, box: Box | None):
+        self.box, self.next_row = box, 0
+        w = 0 if box is None else box[3] - box[2]
+        self.carry = np.zeros(w)              # error spread to the next row, box columns
+        self._values = [0.0] * w
+
+    def rows(self, coverage: np.ndarray) -> np.ndarray:
+        """The dots of the plane's next ``n`` rows.
+
+        Parameters
+        ----------
+        coverage : (n, W) float
+            Coverage of the rows that follow the last band given (values outside [0, 1] are
+            clipped).
+
+        Returns
+        -------
+        (n, W) bool
+        """
+        cov = _clipped(coverage)
+        out = np.zeros(cov.shape, bool)
+        top, self.next_row = self.next_row, self.next_row + cov.shape[0]
+        if self.box is None:
+            return out
+        r0, r1, c0, c1 = self.box
+        for y in range(max(r0, top), min(r1, self.next_row)):
+            out[y - top, c0:c1] = self._row(cov[y - top, c0:c1], bool((y - r0) & 1))
+        return out
+
+    def _row(self, coverage: np.ndarray, reverse: bool) -> np.ndarray:
+        """Diffuse one row of the box (right to left when ``reverse``); returns its dots."""
+        row = coverage + self.carry
         if not row.any():
-            carry = np.zeros(w)
-            continue
-        reverse = bool(y & 1)
+            self.carry = np.zeros(row.size)
+            return np.zeros(row.size, bool)
         src = (row[::-1] if reverse else row).tolist()
-        c = 0.0
-        for x in range(w):          # the sequential part: v = input + 7/16 of the last error
+        values, c = self._values, 0.0
+        for x in range(len(src)):   # the sequential part: v = input + 7/16 of the last error
             v = src[x] + c
             values[x] = v
             c = (v - 1.0 if v >= 0.5 else v) * 0.4375
@@ -81,9 +166,8 @@ def error_diffuse(coverage: np.ndarray) -> np.ndarray:
         nxt[1:] += 0.0625 * err[:-1]
         if reverse:
             dots, nxt = dots[::-1], nxt[::-1]
-        out[y] = dots
-        carry = nxt
-    return out_full
+        self.carry = nxt
+        return dots
 
 
 @lru_cache(maxsize=4)
@@ -150,20 +234,24 @@ def blue_noise_mask(size: int = 128, sigma: float = 1.5, seed: int = 0) -> np.nd
     return mask
 
 
-def _tiled_mask(shape: tuple[int, int], seed: int) -> np.ndarray:
-    """The blue-noise mask tiled over ``shape``, with the toroidal shift and symmetry of ``seed``."""
+def _tiled_mask(shape: tuple[int, int], seed: int, row0: int = 0) -> np.ndarray:
+    """The blue-noise mask tiled over ``shape``, with the toroidal shift and symmetry of ``seed``.
+
+    ``row0``: the first row's index in a taller plane, so that a band of rows ``row0 ..`` gets
+    those rows of the whole plane's mask (the mask depends on the position only).
+    """
     rng = np.random.default_rng(seed)
     m = blue_noise_mask()
     sym = int(rng.integers(8))
     m = np.rot90(m.T if sym & 4 else m, sym & 3)
     n = m.shape[0]
     dy, dx = (int(v) for v in rng.integers(n, size=2))
-    rows = (np.arange(shape[0]) + dy) % n
+    rows = (np.arange(row0, row0 + shape[0]) + dy) % n
     cols = (np.arange(shape[1]) + dx) % n
     return np.take(np.take(m, rows, axis=0), cols, axis=1)     # = m[rows[:, None], cols]
 
 
-def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
+def blue_noise_threshold(coverage: np.ndarray, seed: int = 0, row0: int = 0) -> np.ndarray:
     """Threshold coverage against the tiled blue-noise mask.
 
     Parameters
@@ -173,6 +261,9 @@ def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
     seed : int
         Picks the mask's toroidal shift and one of its 8 symmetries: give every ink its own
         seed so the planes do not correlate.
+    row0 : int
+        Row of a taller plane that ``coverage``'s row 0 is (a band of rows ``row0 .. row0 + H``):
+        the result is those rows of the whole plane's.
 
     Returns
     -------
@@ -180,10 +271,11 @@ def blue_noise_threshold(coverage: np.ndarray, seed: int = 0) -> np.ndarray:
         ``coverage > threshold``: none at 0, all at 1.
     """
     cov = np.asarray(coverage, dtype=np.float32)
-    return cov > _tiled_mask(cov.shape, seed)
+    return cov > _tiled_mask(cov.shape, seed, row0)
 
 
-def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.ndarray:
+def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0,
+                      row0: int = 0) -> np.ndarray:
     """Multi-level blue-noise halftone: coverage in [0, 1] -> dot sizes 0 .. ``levels``.
 
     Each dot takes ``floor(coverage * levels + 1 - t)`` for the mask threshold ``t`` in
@@ -192,6 +284,18 @@ def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.nd
     variable-dot printers, ``levels = 3``: small, medium, large; 1 is an on/off halftone like
     :func:`blue_noise_threshold`).
 
+    Parameters
+    ----------
+    coverage : (H, W) float
+        Ink coverage in [0, 1].
+    levels : int
+        The largest dot size (>= 1).
+    seed : int
+        As :func:`blue_noise_threshold`.
+    row0 : int
+        As :func:`blue_noise_threshold`: a band of rows ``row0 .. row0 + H`` of a taller plane
+        gets exactly those rows of the whole plane's dots.
+
     Returns
     -------
     (H, W) uint8
@@ -199,7 +303,7 @@ def blue_noise_levels(coverage: np.ndarray, levels: int, seed: int = 0) -> np.nd
     if levels < 1:
         raise ValueError(f"levels must be >= 1, got {levels}")
     cov = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
-    t = _tiled_mask(cov.shape, seed)
+    t = _tiled_mask(cov.shape, seed, row0)
     return np.clip(np.floor(cov * levels + 1.0 - t), 0, levels).astype(np.uint8)
 
 
@@ -217,3 +321,52 @@ def halftone(coverage: np.ndarray, method: str = DEFAULT, seed: int = 0) -> np.n
     except KeyError:
         raise ValueError(f"unknown halftone {method!r}; known: {', '.join(HALFTONES)}") from None
     return fn(coverage, seed)
+
+
+CoverageBands = Callable[[], Iterable[np.ndarray]]
+
+
+def _blue_noise_bands(coverage_bands: CoverageBands, seed: int) -> Iterator[np.ndarray]:
+    """Each band thresholded against its rows of the whole plane's mask."""
+    row0 = 0
+    for band in coverage_bands():
+        yield blue_noise_threshold(band, seed, row0)
+        row0 += band.shape[0]
+
+
+def _error_diffusion_bands(coverage_bands: CoverageBands, seed: int) -> Iterator[np.ndarray]:
+    """Two passes over the bands: the nonzero box, then the diffusion with its error carried."""
+    diffusion = ErrorDiffusion(nonzero_box(coverage_bands()))
+    for band in coverage_bands():
+        yield diffusion.rows(band)
+
+
+#: Name -> function(coverage bands, seed) -> dot bands, the same methods as :data:`HALFTONES`.
+_BANDED: dict[str, Callable[[CoverageBands, int], Iterator[np.ndarray]]] = {
+    "error-diffusion": _error_diffusion_bands,
+    "blue-noise": _blue_noise_bands,
+}
+
+
+def halftone_bands(coverage_bands: CoverageBands, method: str = DEFAULT,
+                   seed: int = 0) -> Iterator[np.ndarray]:
+    """Halftone a plane given as bands of rows: the dots :func:`halftone` makes of the whole.
+
+    Parameters
+    ----------
+    coverage_bands : callable () -> iterable of (n_k, W) float
+        Each call gives the plane's coverage afresh, band by band, top to bottom (error
+        diffusion reads it twice: once for the nonzero box, once to diffuse).
+    method, seed
+        As for :func:`halftone`.
+
+    Yields
+    ------
+    (n_k, W) bool
+        The dots of each band, in order.
+    """
+    try:
+        fn = _BANDED[method]
+    except KeyError:
+        raise ValueError(f"unknown halftone {method!r}; known: {', '.join(_BANDED)}") from None
+    return fn(coverage_bands, seed)

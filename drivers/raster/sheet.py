@@ -19,6 +19,12 @@ Marks lie outside the tile (``GAP_MM`` clear of it): a registration cross at eac
 same dots in every pass (white and every colour), so stacked passes show their registration; a
 corner bracket at the top-left corner only (asymmetric: shows orientation and which side is up);
 the layer label under the tile, rendered with PIL's default font.
+
+*Bands.* A sheet can be made a band of rows at a time, each band exactly those rows of the whole:
+:class:`RowWindow` names the dot rows to make (and the layer rows the array given holds),
+:func:`resample_nearest` and :func:`bilinear_rows` (after :func:`bilinear_prefilter`, done once at
+the layer's pixels) resample only them, :meth:`SheetMarks.rows` draws the marks of a band of page
+rows, and :func:`place` with ``rows`` puts the tile's rows that fall in it (:func:`tile_rows_in`).
 """
 
 from __future__ import annotations
@@ -32,8 +38,9 @@ from scipy import ndimage
 
 from drivers.alps.opcodes import PAPER, PAPER_MARGIN_DOTS, DotPitch, dot_pitch
 
-__all__ = ["SheetLayout", "page_dots", "layout_sheet", "resample_nearest", "resample_bilinear", "RowWindow",
-           "choke", "marks_plane", "place", "GAP_MM", "ARM_MM"]
+__all__ = ["SheetLayout", "page_dots", "layout_sheet", "resample_nearest", "resample_bilinear",
+           "nearest_valid", "bilinear_prefilter", "bilinear_rows", "RowWindow", "choke",
+           "SheetMarks", "marks_plane", "place", "tile_rows_in", "GAP_MM", "ARM_MM"]
 
 MM_PER_INCH = 25.4
 GAP_MM = 2.0      # clear space between the tile edge and any mark
@@ -180,33 +187,95 @@ def resample_bilinear(values: np.ndarray, pitch_mm: float, shape: tuple[int, int
     its own: the same values, contiguous, faster to use one channel at a time). With ``window``
     only those dot rows are made, from the layer rows ``values`` holds (:class:`RowWindow`: it
     must hold the rows the dots interpolate, and a margin for the nearest valid pixel and the
-    box filter).
+    box filter). The two steps are :func:`bilinear_prefilter` and :func:`bilinear_rows`.
     """
     v = np.asarray(values, dtype=np.float32)
     win = _row_window(window, shape[0], v.shape[0])
-    out_shape = (win.rows[1] - win.rows[0], shape[1])
-    if valid is not None and not valid.all():
-        if not valid.any():
-            if channels_first:
-                return [np.zeros(out_shape, np.float32) for _ in range(v.shape[2])]
-            return np.zeros(out_shape + v.shape[2:], np.float32)
-        idx = ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
-        v = v[idx[0], idx[1]]
-    pitches = _pitch(dpi)
-    ratios = [MM_PER_INCH / d / pitch_mm for d in pitches]       # layer pixels per dot
+    if valid is not None and not valid.any():
+        out_shape = (win.rows[1] - win.rows[0], shape[1])
+        if channels_first:
+            return [np.zeros(out_shape, np.float32) for _ in range(v.shape[2])]
+        return np.zeros(out_shape + v.shape[2:], np.float32)
+    v = bilinear_prefilter(v, pitch_mm, dpi, nearest_valid(valid))
+    if channels_first:
+        return [bilinear_rows(np.ascontiguousarray(v[..., c]), pitch_mm, shape, dpi, win)
+                for c in range(v.shape[2])]
+    return bilinear_rows(v, pitch_mm, shape, dpi, win)
+
+
+def nearest_valid(valid: np.ndarray | None) -> np.ndarray | None:
+    """(2, h, w) indices of the nearest valid pixel of every pixel; None when all are valid.
+
+    ``valid`` : (h, w) bool, or None (all valid). For :func:`bilinear_prefilter`.
+    """
+    if valid is None or valid.all():
+        return None
+    return ndimage.distance_transform_edt(~valid, return_distances=False, return_indices=True)
+
+
+def bilinear_prefilter(values: np.ndarray, pitch_mm: float, dpi: Dpi,
+                       nearest: np.ndarray | None = None) -> np.ndarray:
+    """The layer as :func:`bilinear_rows` reads it: every pixel filled from its nearest valid
+    pixel, then box-filtered (area average, along each axis by its own pitch) where a dot is
+    larger than 1.5 layer pixels.
+
+    Parameters
+    ----------
+    values : (h, w, ...) float
+        Layer channels.
+    pitch_mm : float
+        Layer pixel size, mm.
+    dpi : float or (row_dpi, col_dpi)
+        The dots the layer will be resampled to.
+    nearest : (2, h, w) int, optional
+        :func:`nearest_valid` of the layer's valid pixels (None: no fill).
+
+    Returns
+    -------
+    (h, w, ...) float32
+    """
+    v = np.asarray(values, dtype=np.float32)
+    if nearest is not None:
+        v = v[nearest[0], nearest[1]]
+    ratios = [MM_PER_INCH / d / pitch_mm for d in _pitch(dpi)]      # layer pixels per dot
     if max(ratios) > 1.5:
         size = tuple(int(round(r)) if r > 1.5 else 1 for r in ratios) + (1,) * (v.ndim - 2)
         v = ndimage.uniform_filter(v, size=size, mode="nearest")
+    return v
+
+
+def bilinear_rows(prefiltered: np.ndarray, pitch_mm: float, shape: tuple[int, int], dpi: Dpi,
+                  window: RowWindow | None = None) -> np.ndarray:
+    """Bilinear interpolation of a :func:`bilinear_prefilter`-ed layer at the dot centres.
+
+    Parameters
+    ----------
+    prefiltered : (h, w, ...) float32
+        The layer (or, with ``window``, the layer rows it names).
+    pitch_mm : float
+        Layer pixel size, mm.
+    shape : (rows, cols)
+        The whole tile's dots.
+    dpi : float or (row_dpi, col_dpi)
+    window : RowWindow, optional
+        Make only these dot rows (each dot row reads two layer rows, so any band of rows is
+        the same as those rows of the whole).
+
+    Returns
+    -------
+    (window rows or rows, cols, ...) float32
+    """
+    win = _row_window(window, shape[0], prefiltered.shape[0])
+    pitches = _pitch(dpi)
     weights = []
-    for axis, n, start, total, offset in ((0, out_shape[0], win.rows[0], win.src_rows, win.src_row0),
-                                          (1, shape[1], 0, v.shape[1], 0)):
+    for axis, n, start, total, offset in (
+            (0, win.rows[1] - win.rows[0], win.rows[0], win.src_rows, win.src_row0),
+            (1, shape[1], 0, prefiltered.shape[1], 0)):
         u = np.clip(_centres(n, pitch_mm, pitches[axis], start) - 0.5, 0, total - 1)
         i0 = np.floor(u).astype(np.int64)
         i1 = np.minimum(i0 + 1, total - 1)
         weights.append((i0 - offset, i1 - offset, (u - i0).astype(np.float32)))
-    if channels_first:
-        return [_bilinear(np.ascontiguousarray(v[..., c]), weights) for c in range(v.shape[2])]
-    return _bilinear(v, weights)
+    return _bilinear(prefiltered, weights)
 
 
 def _bilinear(v: np.ndarray, weights) -> np.ndarray:
@@ -287,9 +356,9 @@ def _text_bitmap(text: str, dpi: Dpi) -> np.ndarray:
     return (np.asarray(im) >= 128).repeat(scale, 0).repeat(wide, 1)
 
 
-def marks_plane(layout: SheetLayout, label: str | None = None,
-                registration: bool = True) -> np.ndarray:
-    """The marks of one sheet: (page_rows, page_cols) bool in sheet coordinates.
+class SheetMarks:
+    """The marks of one sheet (registration crosses, corner bracket, label), drawn into any band
+    of page rows: a band's marks are those rows of :func:`marks_plane`.
 
     Every length is in mm and becomes rows at the layout's row pitch and columns at its column
     pitch, so the marks have the same size on paper at 600 x 600 and at 1200 x 600.
@@ -302,33 +371,83 @@ def marks_plane(layout: SheetLayout, label: str | None = None,
     registration : bool
         Draw the four corner crosses and the top-left corner bracket.
     """
-    L = layout
-    page = np.zeros((L.page_rows, L.page_cols), bool)
-    gy, ay, wy = (_dots(mm, L.row_dpi) for mm in (GAP_MM, ARM_MM, LINE_MM))   # rows
-    gx, ax, wx = (_dots(mm, L.col_dpi) for mm in (GAP_MM, ARM_MM, LINE_MM))   # columns
-    r0, c0, r1, c1 = L.row0, L.col0_view, L.row0 + L.tile_rows, L.col0_view + L.tile_cols
-    if registration:
-        for cy in (r0 - gy - ay, r1 + gy + ay):
-            for cx in (c0 - gx - ax, c1 + gx + ax):
-                page[cy - ay:cy + ay + 1, cx - wx // 2:cx - wx // 2 + wx] = True
-                page[cy - wy // 2:cy - wy // 2 + wy, cx - ax:cx + ax + 1] = True
-        page[r0 - gy - wy:r0 - gy, c0:c0 + 2 * ax] = True      # corner bracket, top-left only
-        page[r0:r0 + 2 * ay, c0 - gx - wx:c0 - gx] = True
-    if label:
-        text = _text_bitmap(label, (L.row_dpi, L.col_dpi))[:2 * ay, :L.tile_cols]  # mark room
-        page[r1 + gy:r1 + gy + text.shape[0], c0:c0 + text.shape[1]] |= text
-    return page[:, ::-1].copy() if L.mirror else page
+
+    def __init__(self, layout: SheetLayout, label: str | None = None, registration: bool = True):
+        L = self.layout = layout
+        gy, ay, wy = (_dots(mm, L.row_dpi) for mm in (GAP_MM, ARM_MM, LINE_MM))   # rows
+        gx, ax, wx = (_dots(mm, L.col_dpi) for mm in (GAP_MM, ARM_MM, LINE_MM))   # columns
+        r0, c0, r1, c1 = L.row0, L.col0_view, L.row0 + L.tile_rows, L.col0_view + L.tile_cols
+        #: (page rows, viewer columns) of each filled rectangle
+        self.rects: list[tuple[slice, slice]] = []
+        if registration:
+            for cy in (r0 - gy - ay, r1 + gy + ay):
+                for cx in (c0 - gx - ax, c1 + gx + ax):
+                    self.rects.append((slice(cy - ay, cy + ay + 1),
+                                       slice(cx - wx // 2, cx - wx // 2 + wx)))
+                    self.rects.append((slice(cy - wy // 2, cy - wy // 2 + wy),
+                                       slice(cx - ax, cx + ax + 1)))
+            self.rects.append((slice(r0 - gy - wy, r0 - gy), slice(c0, c0 + 2 * ax)))  # bracket,
+            self.rects.append((slice(r0, r0 + 2 * ay), slice(c0 - gx - wx, c0 - gx)))  # top-left
+        self.text = (_text_bitmap(label, (L.row_dpi, L.col_dpi))[:2 * ay, :L.tile_cols]
+                     if label else np.zeros((0, 0), bool))                   # in the mark room
+        self.text_corner = (r1 + gy, c0)
+
+    def rows(self, top: int, bottom: int) -> np.ndarray:
+        """Page rows ``top:bottom`` of the marks: (bottom - top, page_cols) bool, sheet coords."""
+        L = self.layout
+        band = np.zeros((bottom - top, L.page_cols), bool)
+        for rows, cols in self.rects:
+            a, b, _ = rows.indices(L.page_rows)            # the page's rows, as a slice takes them
+            a, b = max(a, top), min(b, bottom)
+            if a < b:
+                band[a - top:b - top, cols] = True
+        t_row, t_col = self.text_corner
+        a, b = max(t_row, top), min(t_row + self.text.shape[0], bottom)
+        if a < b:
+            band[a - top:b - top, t_col:t_col + self.text.shape[1]] |= self.text[a - t_row:b - t_row]
+        return band[:, ::-1].copy() if L.mirror else band
 
 
-def place(tile_plane: np.ndarray, layout: SheetLayout,
-          marks: np.ndarray | None = None) -> np.ndarray:
-    """Put a (tile_rows, tile_cols) plane in viewer coordinates onto the page (sheet coords).
+def marks_plane(layout: SheetLayout, label: str | None = None,
+                registration: bool = True) -> np.ndarray:
+    """The marks of one sheet: (page_rows, page_cols) bool in sheet coordinates.
 
-    ``marks`` (a (page_rows, page_cols) bool plane, e.g. :func:`marks_plane`) are OR-ed in, in
-    the same pass over the page.
+    Parameters are those of :class:`SheetMarks`, which draws any band of these rows.
     """
-    page = (np.zeros((layout.page_rows, layout.page_cols), bool) if marks is None
+    return SheetMarks(layout, label, registration).rows(0, layout.page_rows)
+
+
+def tile_rows_in(layout: SheetLayout, rows: tuple[int, int]) -> tuple[int, int]:
+    """The tile's rows ``(t0, t1)`` that page rows ``rows`` hold (``t0 == t1``: none)."""
+    t0 = min(max(rows[0] - layout.row0, 0), layout.tile_rows)
+    return t0, min(max(rows[1] - layout.row0, t0), layout.tile_rows)
+
+
+def place(tile_plane: np.ndarray, layout: SheetLayout, marks: np.ndarray | None = None,
+          rows: tuple[int, int] | None = None) -> np.ndarray:
+    """Put a plane of the tile, in viewer coordinates, onto the page (sheet coordinates).
+
+    Parameters
+    ----------
+    tile_plane : (tile rows, tile_cols) bool
+        The whole tile, or with ``rows`` the tile rows :func:`tile_rows_in` names.
+    layout : SheetLayout
+    marks : (page rows, page_cols) bool, optional
+        Marks (e.g. :func:`marks_plane`, or :meth:`SheetMarks.rows` of ``rows``), OR-ed in, in
+        the same pass over the page.
+    rows : (int, int), optional
+        Make only these page rows (a band); default the whole page.
+
+    Returns
+    -------
+    (page rows, page_cols) bool
+    """
+    top, bottom = rows or (0, layout.page_rows)
+    page = (np.zeros((bottom - top, layout.page_cols), bool) if marks is None
             else np.array(marks, bool))
-    r0, c0, rows, cols = layout.tile_box
-    page[r0:r0 + rows, c0:c0 + cols] |= tile_plane[:, ::-1] if layout.mirror else tile_plane
+    r0, c0, _, cols = layout.tile_box
+    t0, t1 = tile_rows_in(layout, (top, bottom))
+    if t0 < t1:
+        page[r0 + t0 - top:r0 + t1 - top, c0:c0 + cols] |= (tile_plane[:, ::-1] if layout.mirror
+                                                             else tile_plane)
     return page

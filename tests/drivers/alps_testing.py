@@ -40,3 +40,47 @@ class FakePrinter:
     mirror: bool = False
     registration_marks: bool = True
     based_white_code: int | None = None
+
+
+def whole_sheet_planes(rgba, pixel_pitch_mm: float, printer, tile, layer_index: int, *,
+                       mirror: bool | None = None, halftone: str | None = None):
+    """A layer's sheet made whole, each step on the whole tile or page at once: the independent
+    reference for :func:`drivers.alps.plan.plan_layer`, which makes it band by band.
+
+    Returns
+    -------
+    planes : dict ink -> (page_rows, page_cols) bool
+        Colour inks (C, M, Y, K order), then the white (``based-white`` when mirrored).
+    coverage : dict ink -> float
+        Fraction of the tile's dots each ink deposits (marks excluded).
+    """
+    import numpy as np
+
+    from drivers.alps.film import RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE
+    from drivers.alps.plan import COLOUR_ORDER
+    from drivers.raster import sheet
+    from drivers.raster.halftone import halftone as whole_halftone
+    from drivers.raster.separation import separate_uint8
+
+    mirror = bool(printer.mirror if mirror is None else mirror)
+    inks = [i for i in COLOUR_ORDER if i in printer.colour_inks]
+    inks += [i for i in printer.colour_inks if i not in inks]
+    layout = sheet.layout_sheet(tile.width_mm, tile.height_mm, printer.dpi, printer.paper, mirror)
+    shape, dpi = (layout.tile_rows, layout.tile_cols), (layout.row_dpi, layout.col_dpi)
+    ink = rgba[..., 3] >= 128
+    mask = sheet.resample_nearest(ink, pixel_pitch_mm, shape, dpi, fill=False)
+    tiles = {name: np.zeros(shape, bool) for name in inks}
+    if inks and mask.any():
+        cov = separate_uint8(rgba[..., :3], inks, RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE)
+        stack = np.where(ink[..., None], np.stack([cov[i] for i in inks], axis=-1), np.float32(0))
+        dots = sheet.resample_bilinear(stack, pixel_pitch_mm, shape, dpi, valid=ink)
+        for k, name in enumerate(inks):
+            seed = 1000 * layer_index + SELECT_CODE[name]
+            tiles[name] = whole_halftone(dots[..., k] * mask, halftone or printer.halftone,
+                                         seed) & mask
+    if printer.white_passes:
+        tiles["based-white" if mirror else "white"] = sheet.choke(mask, printer.choke_dots)
+    marks = sheet.marks_plane(layout, f"layer {layer_index}  {tile.id}",
+                              registration=bool(printer.registration_marks))
+    planes = {name: sheet.place(p, layout, marks) for name, p in tiles.items()}
+    return planes, {name: np.count_nonzero(p) / p.size for name, p in tiles.items()}

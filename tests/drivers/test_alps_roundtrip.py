@@ -215,3 +215,13 @@ def test_rejects_single_plane_and_too_many_inks_for_colourplane():
     five.transfer_mode, five.cassettes = TransferMode.COLOUR_PLANE, []
     with pytest.raises(ValueError, match="at most 4 passes"):
         encode_job(five)
+
+
+def test_decoded_planes_are_kept_packed_and_unpack_by_rows():
+    job = random_job(40, 1031, 3, 9)
+    d = decode_job(encode_job(job))
+    for original, decoded in zip(job.passes, d.passes):
+        assert decoded.packed.shape == (40, 129) and decoded.packed.dtype == np.uint8
+        np.testing.assert_array_equal(decoded.plane, original.plane)
+        for r0, r1 in ((0, 1), (7, 23), (39, 40)):
+            np.testing.assert_array_equal(decoded.rows(r0, r1), original.plane[r0:r1])

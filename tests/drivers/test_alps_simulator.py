@@ -256,8 +256,8 @@ def test_out_pictures_at_the_preview_dpi_and_render_dpi_full(tmp_path):
 
 
 def test_only_the_latest_sheets_keep_their_decoded_planes():
-    """A long job holds the planes of the last KEEP_DECODED sheets only (about 150 MB per A4
-    sheet); the older records keep their bytes, which decode to the same planes."""
+    """A long job holds the planes of the last KEEP_DECODED sheets only (packed, about 19 MB
+    per 5-pass A4 sheet); the older records keep their bytes, which decode to the same planes."""
     from drivers.alps.decoder import decode_job
     from drivers.alps.simulator import KEEP_DECODED
 

@@ -59,3 +59,33 @@ def test_blue_noise_is_deterministic_and_seeds_decorrelate():
 def test_unknown_method():
     with pytest.raises(ValueError, match="unknown halftone"):
         halftone(np.zeros((2, 2)), "ordered")
+
+
+def test_every_method_has_a_banded_form():
+    from drivers.raster.halftone import _BANDED
+
+    assert set(_BANDED) == set(HALFTONES)
+
+
+@pytest.mark.parametrize("method", sorted(HALFTONES))
+def test_a_plane_halftoned_in_bands_is_the_whole_plane(method):
+    """Any split into bands (1 row, sizes that do not divide the plane, the box starting and
+    ending inside a band, blank rows between the inked ones) gives the whole plane's dots:
+    blue noise by its row offset, error diffusion by its box and its carried error row."""
+    from drivers.raster.halftone import halftone_bands
+
+    rng = np.random.default_rng(7)
+    cov = np.zeros((150, 97), np.float32)
+    cov[23:120, 11:80] = rng.random((97, 69))
+    cov[60:75] = 0.0                                     # blank rows inside the box
+    cov[130:133, 90:95] = 0.9                            # an island outside the first box
+    whole = halftone(cov, method, seed=4)
+    assert whole.any()
+    for step in (1, 2, 13, 64, 150, 400):
+        bands = list(halftone_bands(lambda: (cov[r:r + step] for r in range(0, 150, step)),
+                                    method, seed=4))
+        assert [b.shape[0] for b in bands] == [len(range(r, min(r + step, 150)))
+                                               for r in range(0, 150, step)]
+        np.testing.assert_array_equal(np.concatenate(bands), whole, err_msg=f"{step}")
+    with pytest.raises(ValueError, match="unknown halftone"):
+        halftone_bands(lambda: [cov], "ordered")

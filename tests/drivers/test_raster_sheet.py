@@ -120,3 +120,36 @@ def test_bilinear_channels_first_is_the_same_values():
         assert len(planes) == 3
         for c in range(3):
             assert planes[c].flags.c_contiguous and np.array_equal(planes[c], inter[..., c])
+
+
+@pytest.mark.parametrize("mirror, dpi", [(False, 600), (True, 600), (False, 1200)])
+def test_marks_and_placement_band_by_band_are_the_whole_page(mirror, dpi):
+    from drivers.raster.sheet import SheetMarks, tile_rows_in
+
+    lay = layout_sheet(50.0, 30.0, dpi, "postcard", mirror=mirror)
+    whole_marks = marks_plane(lay, "layer 7  tile")
+    tile = np.random.default_rng(1).random((lay.tile_rows, lay.tile_cols)) < 0.3
+    whole = place(tile, lay, whole_marks)
+    marks = SheetMarks(lay, "layer 7  tile")
+    for step in (1, 97, lay.page_rows):
+        bands = []
+        for top in range(0, lay.page_rows, step):
+            rows = (top, min(top + step, lay.page_rows))
+            t0, t1 = tile_rows_in(lay, rows)
+            bands.append(place(tile[t0:t1], lay, marks.rows(*rows), rows))
+        np.testing.assert_array_equal(np.concatenate(bands), whole, err_msg=f"{step}")
+
+
+def test_bilinear_rows_of_a_band_are_those_of_the_whole():
+    from drivers.raster.sheet import RowWindow, bilinear_prefilter, bilinear_rows, nearest_valid
+
+    rng = np.random.default_rng(2)
+    v = rng.random((41, 29)).astype(np.float32)
+    valid = rng.random((41, 29)) < 0.7
+    for dpi in (25.4 * 3, 25.4 / 2):                   # up, and box-filtered
+        shape = (60, 45)
+        whole = resample_bilinear(v[..., None], 1.0, shape, dpi, valid=valid)[..., 0]
+        pre = bilinear_prefilter(v, 1.0, dpi, nearest_valid(valid))
+        for rows in ((0, 1), (7, 31), (59, 60), (0, 60)):
+            band = bilinear_rows(pre, 1.0, shape, dpi, RowWindow(rows, 0, 41))
+            np.testing.assert_array_equal(band, whole[rows[0]:rows[1]])

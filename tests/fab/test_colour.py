@@ -26,3 +26,15 @@ def test_srgb8_table_is_the_transfer_function_of_every_code():
 
     codes = np.arange(256, dtype=np.uint8).reshape(16, 16)
     np.testing.assert_allclose(srgb8_to_linear(codes), srgb_to_linear(codes / 255.0), rtol=1e-6, atol=1e-9)
+
+
+def test_in_place_conversion_band_by_band_is_the_whole_conversion():
+    """Bands of rows (the last one short, and smaller than the table's threshold) convert to
+    the whole array's values, table or formula as the whole array would take."""
+    from fab.colour import linear_to_srgb_in_place
+
+    rng = np.random.default_rng(3)
+    for shape in ((1001, 7, 3), (5, 3, 3)):               # the table path, the formula path
+        lin = rng.random(shape).astype(np.float32) * 1.1 - 0.05
+        whole = linear_to_srgb(lin)
+        np.testing.assert_array_equal(linear_to_srgb_in_place(lin.copy(), band_rows=100), whole)
