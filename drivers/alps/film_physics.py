@@ -204,7 +204,7 @@ def render_reflected_physical(decoded, ribbons: SimulatedRibbons, dpi_out: int |
     for top in range(0, rows, step):
         n = min(step, rows - top)
         a, b = max(0, r0 + top - halo), min(page_rows, r0 + top + n + halo)
-        planes = [(p.ink, np.asarray(p.plane[a:b, c0:c0 + cols], bool)) for p in decoded.passes]
+        planes = [(p.ink, p.rows(a, b)[:, c0:c0 + cols]) for p in decoded.passes]
         light = _strip_light(planes, ribbons, back)[r0 + top - a:r0 + top - a + n]
         if light.shape[0] < n:  # the box runs past the page: clear film there
             light = np.concatenate([light, np.broadcast_to(back.astype(np.float32), (n - light.shape[0], cols, 3))])

@@ -28,6 +28,8 @@ __all__ = ["printed_layer_rgba", "render_reflected_measured", "resample_printed"
 #: Larger side of an assembled view's thumbnail on the sheet, and of a tile's, pixels.
 THUMB_MAX = 256
 TILE_THUMB_MAX = 128
+#: Rows of printed dots turned into linear, premultiplied colour at once.
+_BAND_ROWS = 512
 
 
 def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
@@ -66,7 +68,7 @@ def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
     passes = [p for p in decoded.passes if p.ink in WHITE_INKS] or list(decoded.passes)
     mask = np.zeros((rows, cols), bool)
     for p in passes:
-        mask |= np.asarray(p.plane[r0:r0 + rows, c0:c0 + cols], bool)
+        mask |= p.rows(r0, r0 + rows)[:, c0:c0 + cols]
     box = (r0, c0, rows, cols)
     rgb = render_reflected(decoded, box=box) if ink_model is None else render_reflected_measured(decoded, ink_model, box)
     return resample_printed(rgb, mask, shape)
@@ -97,12 +99,12 @@ def render_reflected_measured(decoded, ink_model, box: tuple[int, int, int, int]
     cov = np.zeros((rows, cols, ink_model.n_inks), np.float32)
     for k, ink in enumerate(ink_model.inks):
         if ink in planes:
-            dots = np.asarray(planes[ink].plane[r0:r0 + rows, c0:c0 + cols], np.float32)
+            dots = planes[ink].rows(r0, r0 + rows)[:, c0:c0 + cols].astype(np.float32)
             cov[..., k] = uniform_filter(dots, INK_WINDOW_DOTS, mode="nearest")
     white = np.zeros((rows, cols), bool)
     for p in decoded.passes:
         if p.ink in WHITE_INKS:
-            white |= np.asarray(p.plane[r0:r0 + rows, c0:c0 + cols], bool)
+            white |= p.rows(r0, r0 + rows)[:, c0:c0 + cols]
     light = np.empty((rows, cols, 3), np.float32)
     for top in range(0, rows, 256):   # the model in strips (it works in float64)
         part = cov[top:top + 256]
@@ -132,9 +134,13 @@ def resample_printed(rgb: np.ndarray, coverage: np.ndarray, shape: tuple[int, in
         (un-premultiplied), 0 where A is 0.
     """
     h, w = (int(v) for v in shape)
-    cover = np.clip(np.asarray(coverage, dtype=np.float32), 0.0, 1.0)
-    lin = srgb_to_linear(np.asarray(rgb, dtype=np.float32))
-    premul = np.concatenate([lin * cover[..., None], cover[..., None]], axis=2)
+    premul = np.empty(np.shape(rgb)[:2] + (4,), np.float32)
+    for top in range(0, premul.shape[0], _BAND_ROWS):    # the temporaries of one band of dots
+        band = slice(top, top + _BAND_ROWS)
+        cover = np.clip(np.asarray(coverage[band], dtype=np.float32), 0.0, 1.0)
+        premul[band, :, :3] = srgb_to_linear(np.asarray(rgb[band], dtype=np.float32))
+        premul[band, :, :3] *= cover[..., None]
+        premul[band, :, 3] = cover
     return resample_premultiplied(area_resize(premul, h, w))
 
 

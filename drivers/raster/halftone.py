@@ -23,17 +23,25 @@ Two methods, chosen by name through :data:`HALFTONES` (``printer.halftone``):
 
 Blue noise is the default because of those two properties; error diffusion is the choice for
 fine texture on large smooth areas.
+
+**Bands.** :func:`halftone_bands` halftones a plane given as bands of rows, top to bottom, and
+gives exactly the dots :func:`halftone` makes of the whole plane, so a sheet can be made a band
+at a time in bounded memory: blue noise thresholds each band against its rows of the whole
+plane's tiled mask (``row0``); error diffusion (:class:`ErrorDiffusion`) first reads the bands
+once for the plane's nonzero box, then diffuses them in order with the error row carried from
+one band to the next.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable, Iterator
 from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["error_diffuse", "blue_noise_threshold", "blue_noise_levels", "blue_noise_mask",
-           "halftone", "HALFTONES", "DEFAULT"]
+__all__ = ["error_diffuse", "ErrorDiffusion", "nonzero_box", "blue_noise_threshold",
+           "blue_noise_levels", "blue_noise_mask", "halftone", "halftone_bands", "HALFTONES",
+           "DEFAULT"]
 
 DEFAULT = "blue-noise"
 
@@ -52,25 +60,102 @@ def error_diffuse(coverage: np.ndarray) -> np.ndarray:
         True where a dot is deposited; the mean follows the coverage. Where coverage is 0 no dot
         is ever set (the incoming error stays below the 0.5 threshold).
     """
-    full = np.clip(np.asarray(coverage, dtype=np.float64), 0.0, 1.0)
-    out_full = np.zeros(full.shape, dtype=bool)
-    rows, cols = np.flatnonzero(full.any(1)), np.flatnonzero(full.any(0))
-    if rows.size == 0:
-        return out_full
-    box = np.s_[rows[0]:rows[-1] + 1, cols[0]:cols[-1] + 1]   # the image edge absorbs error
-    cov, out = full[box], out_full[box]
-    h, w = cov.shape
-    carry = np.zeros(w)
-    values = [0.0] * w
-    for y in range(h):
-        row = cov[y] + carry
+    full = _clipped(coverage)
+    return ErrorDiffusion(nonzero_box([full])).rows(full)
+
+
+def _clipped(coverage: np.ndarray) -> np.ndarray:
+    """Coverage as error diffusion reads it: float64, clipped to [0, 1]."""
+    return np.clip(np.asarray(coverage, dtype=np.float64), 0.0, 1.0)
+
+
+Box = tuple[int, int, int, int]
+
+
+def nonzero_box(bands: Iterable[np.ndarray]) -> Box | None:
+    """The bounding box of the nonzero (clipped) coverage of a plane given as bands of rows.
+
+    Parameters
+    ----------
+    bands : iterable of (n_k, W) float
+        The plane's rows, top to bottom.
+
+    Returns
+    -------
+    (row0, row1, col0, col1) or None
+        Rows ``row0:row1`` and columns ``col0:col1`` of the plane hold all its nonzero values;
+        None when there is none.
+    """
+    top, first, last, cols = 0, None, None, None
+    for band in bands:
+        nonzero = _clipped(band) != 0
+        rows = np.flatnonzero(nonzero.any(1))
+        if rows.size:
+            first = top + int(rows[0]) if first is None else first
+            last = top + int(rows[-1])
+            any_col = nonzero.any(0)
+            cols = any_col if cols is None else cols | any_col
+        top += band.shape[0]
+    if first is None:
+        return None
+    c = np.flatnonzero(cols)
+    return first, last + 1, int(c[0]), int(c[-1]) + 1
+
+
+class ErrorDiffusion:
+    """Floyd-Steinberg with serpentine scanning, fed a plane's rows top to bottom in bands.
+
+    Only the plane's nonzero box is diffused (its edge absorbs error, as the image edge does),
+    so the box of the whole plane must be known first (:func:`nonzero_box`); the error carried
+    to the next row is kept between bands, so any split into bands gives the dots of the
+    whole plane. Row by row: the sequential part (the 7/16 carried to the next pixel) is a
+    tight scalar loop over Python floats, the 3/16, 5/16, 1/16 spread to the next row is
+    numpy; rows with neither coverage nor incoming error are skipped.
+
+    Parameters
+    ----------
+    box : (row0, row1, col0, col1) or None
+        The nonzero box of the whole plane (None: no dots at all).
+    """
+
+    def __init__(self, box: Box | None):
+        self.box, self.next_row = box, 0
+        w = 0 if box is None else box[3] - box[2]
+        self.carry = np.zeros(w)              # error spread to the next row, box columns
+        self._values = [0.0] * w
+
+    def rows(self, coverage: np.ndarray) -> np.ndarray:
+        """The dots of the plane's next ``n`` rows.
+
+        Parameters
+        ----------
+        coverage : (n, W) float
+            Coverage of the rows that follow the last band given (values outside [0, 1] are
+            clipped).
+
+        Returns
+        -------
+        (n, W) bool
+        """
+        cov = _clipped(coverage)
+        out = np.zeros(cov.shape, bool)
+        top, self.next_row = self.next_row, self.next_row + cov.shape[0]
+        if self.box is None:
+            return out
+        r0, r1, c0, c1 = self.box
+        for y in range(max(r0, top), min(r1, self.next_row)):
+            out[y - top, c0:c1] = self._row(cov[y - top, c0:c1], bool((y - r0) & 1))
+        return out
+
+    def _row(self, coverage: np.ndarray, reverse: bool) -> np.ndarray:
+        """Diffuse one row of the box (right to left when ``reverse``); returns its dots."""
+        row = coverage + self.carry
         if not row.any():
-            carry = np.zeros(w)
-            continue
-        reverse = bool(y & 1)
+            self.carry = np.zeros(row.size)
+            return np.zeros(row.size, bool)
         src = (row[::-1] if reverse else row).tolist()
-        c = 0.0
-        for x in range(w):          # the sequential part: v = input + 7/16 of the last error
+        values, c = self._values, 0.0
+        for x in range(len(src)):   # the sequential part: v = input + 7/16 of the last error
             v = src[x] + c
             values[x] = v
             c = (v - 1.0 if v >= 0.5 else v) * 0.4375
@@ -82,9 +167,8 @@ def error_diffuse(coverage: np.ndarray) -> np.ndarray:
         nxt[1:] += 0.0625 * err[:-1]
         if reverse:
             dots, nxt = dots[::-1], nxt[::-1]
-        out[y] = dots
-        carry = nxt
-    return out_full
+        self.carry = nxt
+        return dots
 
 
 @lru_cache(maxsize=4)
@@ -238,3 +322,52 @@ def halftone(coverage: np.ndarray, method: str = DEFAULT, seed: int = 0) -> np.n
     except KeyError:
         raise ValueError(f"unknown halftone {method!r}; known: {', '.join(HALFTONES)}") from None
     return fn(coverage, seed)
+
+
+CoverageBands = Callable[[], Iterable[np.ndarray]]
+
+
+def _blue_noise_bands(coverage_bands: CoverageBands, seed: int) -> Iterator[np.ndarray]:
+    """Each band thresholded against its rows of the whole plane's mask."""
+    row0 = 0
+    for band in coverage_bands():
+        yield blue_noise_threshold(band, seed, row0)
+        row0 += band.shape[0]
+
+
+def _error_diffusion_bands(coverage_bands: CoverageBands, seed: int) -> Iterator[np.ndarray]:
+    """Two passes over the bands: the nonzero box, then the diffusion with its error carried."""
+    diffusion = ErrorDiffusion(nonzero_box(coverage_bands()))
+    for band in coverage_bands():
+        yield diffusion.rows(band)
+
+
+#: Name -> function(coverage bands, seed) -> dot bands, the same methods as :data:`HALFTONES`.
+_BANDED: dict[str, Callable[[CoverageBands, int], Iterator[np.ndarray]]] = {
+    "error-diffusion": _error_diffusion_bands,
+    "blue-noise": _blue_noise_bands,
+}
+
+
+def halftone_bands(coverage_bands: CoverageBands, method: str = DEFAULT,
+                   seed: int = 0) -> Iterator[np.ndarray]:
+    """Halftone a plane given as bands of rows: the dots :func:`halftone` makes of the whole.
+
+    Parameters
+    ----------
+    coverage_bands : callable () -> iterable of (n_k, W) float
+        Each call gives the plane's coverage afresh, band by band, top to bottom (error
+        diffusion reads it twice: once for the nonzero box, once to diffuse).
+    method, seed
+        As for :func:`halftone`.
+
+    Yields
+    ------
+    (n_k, W) bool
+        The dots of each band, in order.
+    """
+    try:
+        fn = _BANDED[method]
+    except KeyError:
+        raise ValueError(f"unknown halftone {method!r}; known: {', '.join(_BANDED)}") from None
+    return fn(coverage_bands, seed)

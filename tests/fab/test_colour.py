@@ -77,3 +77,15 @@ def test_ssim_map_matches_scikit_image():
                                    use_sample_covariance=False, full=True)
     np.testing.assert_allclose(ssim_map_gaussian(a, b, 100.0, 1.5), ref, atol=1e-10)
     np.testing.assert_allclose(ssim_map_gaussian(a, a, 100.0, 1.5), 1.0, atol=1e-12)
+
+
+def test_in_place_conversion_band_by_band_is_the_whole_conversion():
+    """Bands of rows (the last one short, and smaller than the table's threshold) convert to
+    the whole array's values, table or formula as the whole array would take."""
+    from fab.colour import linear_to_srgb_in_place
+
+    rng = np.random.default_rng(3)
+    for shape in ((1001, 7, 3), (5, 3, 3)):               # the table path, the formula path
+        lin = rng.random(shape).astype(np.float32) * 1.1 - 0.05
+        whole = linear_to_srgb(lin)
+        np.testing.assert_array_equal(linear_to_srgb_in_place(lin.copy(), band_rows=100), whole)
