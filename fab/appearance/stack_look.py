@@ -105,10 +105,13 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None,
     alpha = np.zeros((L, h, w), np.float32)
 
     def decode(k: int) -> None:
-        image = images[k]
         if (h, w) != (H, W) and H * W > _BANDED_PX:
-            premult, a = _premultiplied_banded(image, h, w)
+            bands = images.bands(k, _BAND_ROWS) if hasattr(images, "bands") else _bands_of(images[k])
+            premult, a = _premultiplied_banded(bands, H, W, h, w)
+            if not a.any():
+                return
         else:
+            image = images[k]
             a = from_uint8(image[..., 3])
             if not a.any():
                 return
@@ -116,7 +119,7 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None,
             if (h, w) != (H, W):
                 premult = area_resize(premult, h, w)
                 a = area_resize(a, h, w)
-        del image
+            del image
         alpha[k] = a
         np.divide(premult, np.maximum(a, 1e-12)[..., None], out=colour[k])
         colour[k][a <= 0] = 0.0
@@ -131,14 +134,19 @@ def look_layers(images, pitch_mm: float, max_px: int | None = None,
     return LookLayers(colour, alpha, float(pitch_mm) * W / w, W / w)
 
 
-def _premultiplied_banded(image: np.ndarray, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
+def _bands_of(image: np.ndarray):
+    """(r0, rows) bands of a whole (H, W, 4) image, :data:`_BAND_ROWS` rows each."""
+    for r0 in range(0, image.shape[0], _BAND_ROWS):
+        yield r0, image[r0:r0 + _BAND_ROWS]
+
+
+def _premultiplied_banded(bands, H: int, W: int, h: int, w: int) -> tuple[np.ndarray, np.ndarray]:
     """Premultiplied linear colour (h, w, 3) and coverage (h, w) of an (H, W, 4) uint8 layer
-    area-averaged onto (h, w), :data:`_BAND_ROWS` rows at a time
-    (:class:`fab.area_resample.BandedAreaResize`)."""
-    H, W = image.shape[:2]
+    given as bands of rows ``(r0, rows)``, area-averaged onto (h, w) band by band
+    (:class:`fab.area_resample.BandedAreaResize`): the layer is never whole in memory when
+    its bands are read from the file (:meth:`fab.exchange.stack_folder.LayerImages.bands`)."""
     average = BandedAreaResize(H, W, h, w, 4)
-    for r0 in range(0, H, _BAND_ROWS):
-        band = image[r0:r0 + _BAND_ROWS]
+    for r0, band in bands:
         a = from_uint8(band[..., 3])
         if a.any():
             average.add(r0, np.concatenate([srgb8_to_linear(band[..., :3]) * a[..., None], a[..., None]], axis=2))

@@ -6,7 +6,10 @@ flat runs of a layer into zeros), deflated through one running zlib stream and w
 chunks as the stream gives them. Pillow (and every other PNG reader) decodes the result; the
 tests read it back with Pillow.
 
-Public objects: :class:`PngRowWriter`.
+:func:`iter_png_rows` reads such a file back band by band (any 8-bit RGBA PNG whose rows use the
+None, Sub or Up filter; Average and Paeth reconstruct pixel by pixel and are left to Pillow).
+
+Public objects: :class:`PngRowWriter`, :func:`iter_png_rows`.
 """
 
 from __future__ import annotations
@@ -18,7 +21,7 @@ from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PngRowWriter"]
+__all__ = ["PngRowWriter", "iter_png_rows", "PngRowsUnsupported", "PngDamaged"]
 
 _SIGNATURE = b"\x89PNG\r\n\x1a\n"
 #: Deflated bytes gathered before an IDAT chunk is written.
@@ -125,3 +128,115 @@ class PngRowWriter:
             self.close()
         else:
             self.abandon()
+
+
+class PngRowsUnsupported(ValueError):
+    """A PNG the row reader does not take (not 8-bit RGBA, interlaced, or rows filtered with
+    Average or Paeth, which reconstruct pixel by pixel): read it whole instead."""
+
+
+class PngDamaged(ValueError):
+    """A PNG whose chunks or image data are damaged (the message says how)."""
+
+
+def _chunks(fh):
+    """(kind, data) of every chunk, CRCs checked."""
+    while True:
+        head = fh.read(8)
+        if len(head) < 8:
+            raise PngDamaged("the file ends before its IEND chunk")
+        length, kind = struct.unpack(">I4s", head)
+        if length > 1 << 31:
+            raise PngDamaged(f"a {kind!r} chunk claims {length} bytes")
+        data = fh.read(length)
+        crc = fh.read(4)
+        if len(data) < length or len(crc) < 4:
+            raise PngDamaged("the file ends inside a chunk")
+        if struct.unpack(">I", crc)[0] != zlib.crc32(kind + data) & 0xFFFFFFFF:
+            raise PngDamaged(f"the CRC of a {kind.decode('latin-1')!r} chunk does not match")
+        yield kind, data
+        if kind == b"IEND":
+            return
+
+
+def _unfilter(filtered: np.ndarray, prior: np.ndarray) -> np.ndarray:
+    """Rows (n, 1 + 4 W) of filter byte + filtered RGBA bytes -> (n, 4 W) uint8, each row after
+    the row above (``prior``, (4 W,)); None, Sub and Up only."""
+    kinds = filtered[:, 0]
+    data = filtered[:, 1:]
+    if np.any(kinds > 2):
+        raise PngRowsUnsupported("rows filtered with Average or Paeth")
+    out = np.empty_like(data)
+    n, width4 = data.shape
+    if np.all(kinds == 1):  # the writer's own filter: a running sum per channel along the row
+        out[:] = np.cumsum(data.reshape(n, width4 // 4, 4), axis=1, dtype=np.uint8).reshape(n, width4)
+        return out
+    above = prior
+    for i in range(n):
+        if kinds[i] == 0:
+            out[i] = data[i]
+        elif kinds[i] == 1:
+            out[i] = np.cumsum(data[i].reshape(-1, 4), axis=0, dtype=np.uint8).ravel()
+        else:
+            np.add(data[i], above, out=out[i], dtype=np.uint8, casting="unsafe")
+        above = out[i]
+    return out
+
+
+def iter_png_rows(path: str | os.PathLike, band_rows: int = 256):
+    """Bands of rows of an 8-bit RGBA PNG, top to bottom, without decoding the whole image.
+
+    Parameters
+    ----------
+    path : path-like
+    band_rows : int
+        Rows per band (the last may be shorter).
+
+    Yields
+    ------
+    (r0, rows) : int, (n, W, 4) uint8
+
+    Raises
+    ------
+    PngRowsUnsupported
+        Not 8-bit RGBA or interlaced (before any band), or rows with the Average or Paeth
+        filter (when the first band holding one is reached: read such a file whole).
+    PngDamaged
+        Bad signature, chunk CRC, zlib stream, or too few or too many rows.
+    OSError
+        The file cannot be read.
+    """
+    with open(path, "rb") as fh:
+        if fh.read(8) != _SIGNATURE:
+            raise PngDamaged("not a PNG (bad signature)")
+        chunks = _chunks(fh)
+        kind, data = next(chunks)
+        if kind != b"IHDR" or len(data) != 13:
+            raise PngDamaged("the first chunk is not a valid IHDR")
+        width, height, depth, colour, _, _, interlace = struct.unpack(">IIBBBBB", data)
+        if depth != 8 or colour != 6 or interlace != 0:
+            raise PngRowsUnsupported(f"{depth}-bit colour type {colour}, interlace {interlace} (not 8-bit RGBA)")
+        stride = 1 + 4 * width
+        inflate = zlib.decompressobj()
+        pending = bytearray()
+        prior = np.zeros(4 * width, np.uint8)
+        r0 = 0
+        for kind, data in chunks:
+            if kind != b"IDAT":
+                continue
+            try:
+                pending += inflate.decompress(data)
+            except zlib.error as exc:
+                raise PngDamaged(f"damaged image data ({exc})") from None
+            while len(pending) >= stride * band_rows or (inflate.eof and pending):
+                n = min(band_rows, len(pending) // stride)
+                if n == 0 or r0 + n > height:
+                    raise PngDamaged(f"image data for more than its {height} rows, or a partial row")
+                filtered = np.frombuffer(bytes(pending[:n * stride]), np.uint8).reshape(n, stride)
+                del pending[:n * stride]
+                rows = _unfilter(filtered, prior)
+                prior = rows[-1]
+                yield r0, rows.reshape(n, width, 4)
+                r0 += n
+        if r0 != height or pending or not inflate.eof:
+            raise PngDamaged(f"image data for {r0} of {height} rows")

@@ -246,6 +246,38 @@ class LayerImages(Sequence):
             return [self[i] for i in range(*k.indices(len(self)))]
         return _read_layer(self._folder, self._entries[k], self.width, self.height)
 
+    def bands(self, k: int, band_rows: int = 256):
+        """Layer k as bands of rows, top to bottom: (r0, (n, width, 4) uint8), never the whole
+        image in memory when the PNG is one the row reader takes (every layer this project
+        writes); another PNG is decoded whole and handed out in bands.
+
+        Raises
+        ------
+        StackFormatError
+            The layer's data is damaged (one line naming the file).
+        """
+        from fab.exchange.png_rows import PngDamaged, PngRowsUnsupported, iter_png_rows
+
+        entry = self._entries[k]
+        path = _checked_layer_path(self._folder, entry, self.width, self.height)
+        done = 0
+        try:
+            for r0, rows in iter_png_rows(path, band_rows):
+                if rows.shape[1] != self.width:
+                    raise PngDamaged(f"rows of {rows.shape[1]} px, expected {self.width}")
+                yield r0, rows
+                done = r0 + rows.shape[0]
+            return
+        except PngRowsUnsupported:
+            pass
+        except PngDamaged as exc:
+            raise StackFormatError(f"{path}: cannot decode layer {entry.index} ({exc})") from None
+        except OSError as exc:
+            raise StackFormatError(f"{path}: cannot read layer {entry.index} ({exc.strerror or exc})") from None
+        whole = _read_layer(self._folder, entry, self.width, self.height)
+        for r0 in range(done, self.height, band_rows):
+            yield r0, whole[r0:r0 + band_rows]
+
 
 #: Largest stack (bytes of RGBA layers) ``read_stack(..., lazy="auto")`` reads whole.
 EAGER_BYTES = 256 << 20

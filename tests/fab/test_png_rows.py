@@ -56,3 +56,75 @@ def test_wrong_width_too_many_or_missing_rows_are_refused(tmp_path):
         out.write(np.zeros((2, 8, 4), np.uint8))
     with pytest.raises(ValueError, match="3 of 4 rows"):
         out.close()
+
+
+def _png(path, rows_with_filters, width):
+    """A PNG from hand-filtered rows: [(filter byte, raw row bytes of the FILTERED data)]."""
+    import struct
+    import zlib
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data) & 0xFFFFFFFF)
+
+    raw = b"".join(bytes([f]) + r.tobytes() for f, r in rows_with_filters)
+    head = struct.pack(">IIBBBBB", width, len(rows_with_filters), 8, 6, 0, 0, 0)
+    path.write_bytes(b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", head) + chunk(b"IDAT", zlib.compress(raw))
+                     + chunk(b"IEND", b""))
+
+
+def test_row_reader_reads_the_writers_files_band_by_band(tmp_path):
+    from fab.exchange.png_rows import iter_png_rows
+
+    rng = np.random.default_rng(2)
+    img = rng.integers(0, 256, (301, 123, 4), dtype=np.uint8)
+    img[100:200] = (10, 20, 30, 255)
+    with PngRowWriter(tmp_path / "a.png", 123, 301) as w:
+        for r in range(0, 301, 77):
+            w.write(img[r:r + 77])
+    for band in (1, 50, 256, 1000):
+        got = list(iter_png_rows(tmp_path / "a.png", band))
+        assert [r0 for r0, _ in got] == list(range(0, 301, band))
+        np.testing.assert_array_equal(np.concatenate([rows for _, rows in got]), img)
+
+
+def test_row_reader_undoes_none_sub_and_up_as_pillow_does(tmp_path):
+    from fab.exchange.png_rows import iter_png_rows
+
+    rng = np.random.default_rng(3)
+    img = rng.integers(0, 256, (6, 9, 4), dtype=np.uint8)
+    flat = img.reshape(6, 36)
+    rows = [(0, flat[0]), (2, (flat[1].astype(int) - flat[0]) % 256), (1, None), (2, None), (0, flat[4]), (1, None)]
+    filtered = []
+    for i, (f, r) in enumerate(rows):
+        if f == 1:
+            r = flat[i].astype(int).copy()
+            r[4:] = (flat[i][4:].astype(int) - flat[i][:-4]) % 256
+        elif f == 2 and r is None:
+            r = (flat[i].astype(int) - flat[i - 1]) % 256
+        filtered.append((f, np.asarray(r, np.uint8)))
+    _png(tmp_path / "m.png", filtered, 9)
+    with Image.open(tmp_path / "m.png") as im:
+        np.testing.assert_array_equal(np.asarray(im), img)            # the reference decoder agrees
+    np.testing.assert_array_equal(np.concatenate([b for _, b in iter_png_rows(tmp_path / "m.png", 4)]), img)
+
+
+def test_row_reader_leaves_paeth_rgb_and_damage_to_the_caller(tmp_path):
+    from fab.exchange.png_rows import PngDamaged, PngRowsUnsupported, iter_png_rows
+
+    img = np.random.default_rng(4).integers(0, 256, (40, 30, 4), dtype=np.uint8)
+    Image.fromarray(img).save(tmp_path / "pillow.png")        # Pillow's adaptive filters use Paeth
+    with pytest.raises(PngRowsUnsupported):
+        list(iter_png_rows(tmp_path / "pillow.png"))
+    Image.fromarray(img[..., :3]).save(tmp_path / "rgb.png")
+    with pytest.raises(PngRowsUnsupported):
+        list(iter_png_rows(tmp_path / "rgb.png"))
+    with PngRowWriter(tmp_path / "ok.png", 30, 40) as w:
+        w.write(img)
+    data = (tmp_path / "ok.png").read_bytes()
+    cases = {"truncated": data[:len(data) // 2], "flipped": data[:60] + bytes([data[60] ^ 0xFF]) + data[61:],
+             "signature": b"GIF89a" + data[6:]}
+    for name, bad in cases.items():
+        (tmp_path / "bad.png").write_bytes(bad)
+        with pytest.raises(PngDamaged):
+            list(iter_png_rows(tmp_path / "bad.png"))
+

@@ -303,3 +303,33 @@ def test_a_killed_writers_partial_folder_is_removed_by_the_next_write(tmp_path):
     write_stack(_stack(), tmp_path / "st")
     assert not stale.exists() and live.exists() and other.exists()
     read_stack(tmp_path / "st")
+
+
+def test_layers_in_bands_equal_the_whole_layers_streamed_or_not(tmp_path, monkeypatch):
+    """``LayerImages.bands`` reads a streamed layer (the row reader) and a Pillow-written one
+    (decoded whole, then cut) to the same rows, and the preview's banded average of them is the
+    average of the whole layers."""
+    import fab.appearance.stack_look as stack_look
+    from fab.appearance.stack_look import look_layers
+    from fab.exchange.stack_folder import streamed_stack
+
+    s = _stack(layers=3, h=300, w=290)
+    write_stack(s, tmp_path / "pil")
+    with streamed_stack(tmp_path / "st", 3, 300, 290) as layers:
+        for r in range(0, 300, 64):
+            for k in range(3):
+                layers.write(k, s.images[k][r:r + 64])
+        meta = _stack(layers=3, h=300, w=290)
+        meta.images, meta.size_px = [], (300, 290)
+        layers.finish(meta)
+    for name in ("pil", "st"):
+        lazy = read_stack(tmp_path / name, lazy=True)
+        for k in range(3):
+            got = np.concatenate([rows for _, rows in lazy.images.bands(k, 37)])
+            np.testing.assert_array_equal(got, s.images[k])
+        eager = look_layers(s.images, s.pixel_pitch_mm, 64)         # whole layers
+        monkeypatch.setattr(stack_look, "_BANDED_PX", 1000)             # bands, as for large layers
+        banded = look_layers(lazy.images, s.pixel_pitch_mm, 64, (300, 290))
+        monkeypatch.undo()
+        np.testing.assert_allclose(banded.colour, eager.colour, atol=1e-6)
+        np.testing.assert_allclose(banded.alpha, eager.alpha, atol=1e-7)
