@@ -20,8 +20,8 @@ def _surface_layers(stack, size: int, layers=None):
     """(coverage (L, h, w), cell pitch mm, RGBA images) on the page's grid: the stack's own images
     when they fit, else ``layers`` (:class:`fab.appearance.stack_look.LookLayers` on that grid)
     or the stack area-averaged onto it."""
-    from fab.appearance.stack_look import look_layers, preview_grid, printed_rgba
-    from fab.colour import from_uint8, to_uint8
+    from fab.appearance.stack_look import look_layers, preview_grid, printed_rgba8
+    from fab.colour import from_uint8
 
     grid = preview_grid(stack.height_px, stack.width_px, size)
     if grid == (stack.height_px, stack.width_px):
@@ -29,7 +29,7 @@ def _surface_layers(stack, size: int, layers=None):
         return alpha, stack.pixel_pitch_mm, [np.asarray(im, np.uint8) for im in stack.images]
     if layers is None or layers.shape != grid:
         layers = look_layers(stack.images, stack.pixel_pitch_mm, size)
-    return layers.alpha, layers.pitch_mm, list(to_uint8(printed_rgba(layers)))
+    return layers.alpha, layers.pitch_mm, printed_rgba8(layers)
 
 
 def _volume_layers(stack, size: int):

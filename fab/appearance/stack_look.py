@@ -17,10 +17,10 @@ import numpy as np
 
 from fab.absorption import AirlightModel
 from fab.area_resample import BandedAreaResize, area_resize
-from fab.colour import from_uint8, linear_to_srgb, srgb8_to_linear
+from fab.colour import from_uint8, linear_to_srgb, srgb8_to_linear, to_uint8
 from fab.cores import available_cores
 
-__all__ = ["LookLayers", "look_layers", "tile_airlight", "tile_light_cone_rad", "printed_rgba"]
+__all__ = ["LookLayers", "look_layers", "tile_airlight", "tile_light_cone_rad", "printed_rgba", "printed_rgba8"]
 
 
 @dataclass
@@ -152,6 +152,18 @@ def _premultiplied_banded(bands, H: int, W: int, h: int, w: int) -> tuple[np.nda
             average.add(r0, np.concatenate([srgb8_to_linear(band[..., :3]) * a[..., None], a[..., None]], axis=2))
     out = average.result
     return out[..., :3], out[..., 3]
+
+
+def printed_rgba8(layers: LookLayers) -> list[np.ndarray]:
+    """Per layer, (h, w, 4) uint8 sRGB colour and coverage: :func:`printed_rgba` made a layer at
+    a time (the whole stack's float conversion held several times its size in temporaries)."""
+    out = []
+    for k in range(layers.alpha.shape[0]):
+        rgba = np.empty(layers.alpha.shape[1:] + (4,), np.float32)
+        rgba[..., :3] = linear_to_srgb(layers.colour[k])
+        rgba[..., 3] = layers.alpha[k]
+        out.append(to_uint8(rgba))
+    return out
 
 
 def printed_rgba(layers: LookLayers) -> np.ndarray:

@@ -221,22 +221,25 @@ def iter_png_rows(path: str | os.PathLike, band_rows: int = 256):
         pending = bytearray()
         prior = np.zeros(4 * width, np.uint8)
         r0 = 0
+        band_bytes = stride * band_rows
         for kind, data in chunks:
             if kind != b"IDAT":
                 continue
-            try:
-                pending += inflate.decompress(data)
-            except zlib.error as exc:
-                raise PngDamaged(f"damaged image data ({exc})") from None
-            while len(pending) >= stride * band_rows or (inflate.eof and pending):
-                n = min(band_rows, len(pending) // stride)
-                if n == 0 or r0 + n > height:
-                    raise PngDamaged(f"image data for more than its {height} rows, or a partial row")
-                filtered = np.frombuffer(bytes(pending[:n * stride]), np.uint8).reshape(n, stride)
-                del pending[:n * stride]
-                rows = _unfilter(filtered, prior)
-                prior = rows[-1]
-                yield r0, rows.reshape(n, width, 4)
-                r0 += n
+            while data:  # inflate at most a band at a time: a chunk may hold far more rows
+                try:
+                    pending += inflate.decompress(data, max(band_bytes - len(pending), 1))
+                except zlib.error as exc:
+                    raise PngDamaged(f"damaged image data ({exc})") from None
+                data = inflate.unconsumed_tail
+                while len(pending) >= band_bytes or (inflate.eof and pending):
+                    n = min(band_rows, len(pending) // stride)
+                    if n == 0 or r0 + n > height:
+                        raise PngDamaged(f"image data for more than its {height} rows, or a partial row")
+                    filtered = np.frombuffer(bytes(pending[:n * stride]), np.uint8).reshape(n, stride)
+                    del pending[:n * stride]
+                    rows = _unfilter(filtered, prior)
+                    prior = rows[-1]
+                    yield r0, rows.reshape(n, width, 4)
+                    r0 += n
         if r0 != height or pending or not inflate.eof:
             raise PngDamaged(f"image data for {r0} of {height} rows")
