@@ -119,7 +119,7 @@ def make_ink_chart(printer, tile, inks: tuple[str, ...], model, *, seed: int = 0
     tile : tile profile (``id``, ``width_mm``, ``height_mm``, ``margin_mm``)
     inks : tuple of str
         The colour inks, in the order of the model's bits.
-    model : drivers.raster.inks.InkModel
+    model : fab.ink_model.InkModel
         Pictures ``chart.png`` (what the chart should look like).
     seed : int
         Shuffles the patches; the same seed gives the same chart.

@@ -1,5 +1,5 @@
 """Fitting a printer's inks to the measured ink chart: a Yule-Nielsen Neugebauer model with dot
-gain (:class:`drivers.raster.inks.InkModel`).
+gain (:class:`fab.ink_model.InkModel`).
 
 From the patch means of one scan (linear RGB reflectance, flat-fielded), in this order:
 
@@ -28,7 +28,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from drivers.raster.inks import InkModel
+from fab.ink_model import InkModel
 from fab.colour import delta_e_2000_lab, SRGB_TO_XYZ, xyz_to_lab
 
 __all__ = ["InkFit", "fit_inks", "InkFitError", "HOLDOUT_FRACTION"]
@@ -125,7 +125,7 @@ def _with_correction(model: InkModel, cov: np.ndarray, measured: np.ndarray) -> 
     least squares, in the Yule-Nielsen domain) to the training patches' residuals."""
     from dataclasses import replace
 
-    from drivers.raster.inks import bernstein_basis
+    from fab.ink_model import bernstein_basis
 
     m = 1.0 / model.yule_nielsen_n
     B = bernstein_basis(cov, CORRECTION_DEGREE)

@@ -96,9 +96,9 @@ def add_parser(subparsers) -> argparse.ArgumentParser:
                         "default: found in the photo")
     k.add_argument("--json", action="store_true", help="machine-readable output")
     k.set_defaults(func=run_colorchecker)
-    from commands import calibrate_inks
+    from commands.calibrate_inks import add_parser as add_inks_parser
 
-    calibrate_inks.add_parser(sub)
+    add_inks_parser(sub)
     p.set_defaults(func=lambda args: (p.print_help(sys.stderr), 2)[1])
     return p
 

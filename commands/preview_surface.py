@@ -181,10 +181,12 @@ class _PrintedImages:
         return len(self._images)
 
     def __getitem__(self, k: int) -> np.ndarray:
+        from drivers.raster.inks import as_printed
+
         image = np.array(self._images[k], np.uint8)
         inked = image[..., 3] > 0
         if inked.any():
-            image[inked, :3] = self._model.as_printed(image[inked, :3])
+            image[inked, :3] = as_printed(self._model, image[inked, :3])
         return image
 
 

@@ -302,7 +302,7 @@ def plan_layer(rgba: np.ndarray, pixel_pitch_mm: float, printer: Any, tile: Any,
         Layer number (0 = front), printed in the label and used to seed the halftone.
     mirror, halftone : optional
         Override the profile's ``mirror`` / ``halftone``.
-    ink_model : drivers.raster.inks.InkModel, optional
+    ink_model : fab.ink_model.InkModel, optional
         The printer's measured inks (:func:`drivers.raster.inks_file.ink_model_for`): the
         colour is separated by inverting them. None: the nominal ribbons of
         :mod:`drivers.alps.film`.

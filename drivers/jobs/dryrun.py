@@ -46,7 +46,7 @@ def printed_layer_rgba(decoded, tile_box_dots: tuple[int, int, int, int],
         ``cols / W`` need not be integers.
     shape : (H, W)
         The stack's layer size, pixels.
-    ink_model : drivers.raster.inks.InkModel, optional
+    ink_model : fab.ink_model.InkModel, optional
         The printer's measured inks: the colour is theirs (:func:`render_reflected_measured`)
         instead of the nominal ribbons'.
 
@@ -81,7 +81,7 @@ INK_WINDOW_DOTS = 4
 def render_reflected_measured(decoded, ink_model, box: tuple[int, int, int, int]) -> np.ndarray:
     """The print seen from the viewer's side under measured inks, dot by dot.
 
-    A halftone model (:class:`drivers.raster.inks.InkModel`) gives the colour of an area of
+    A halftone model (:class:`fab.ink_model.InkModel`) gives the colour of an area of
     dots, not of one dot: each ink's coverage is taken over a :data:`INK_WINDOW_DOTS` square
     around every dot (a box filter of its plane), and the model gives that area's colour; the
     bare underbase is the model's white, clear film the nominal white card.

@@ -11,7 +11,7 @@ File format (schema 1; reflectances linear RGB)::
     scan = "scan.png"
     inks = ["cyan", "magenta", "yellow"]
 
-    [model]                     # drivers.raster.inks.InkModel
+    [model]                     # fab.ink_model.InkModel
     yule_nielsen_n = 1.9
     primaries = [[r, g, b], ...]        # 2**n overprints, bit k = ink k
     gain_knots = [0.0, 0.083, ..., 1.0]
@@ -39,7 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
-from drivers.raster.inks import InkModel
+from fab.ink_model import InkModel
 
 __all__ = ["InkCalibration", "write_inks_toml", "read_inks_toml", "apply_inks", "printer_inks",
            "stored_inks_path", "inks_toml_text", "ink_model_for", "measured_inks", "describe_inks", "SCHEMA", "KIND"]
@@ -226,7 +226,7 @@ def ink_model_for(printer):
 
 
 def measured_inks(printer):
-    """The printer's measured :class:`~drivers.raster.inks.InkModel`, or None (nominal inks:
+    """The printer's measured :class:`~fab.ink_model.InkModel`, or None (nominal inks:
     the separation and pictures keep their own nominal model). ValueError: a damaged or
     mismatched stored calibration."""
     _, cal = ink_model_for(printer)

@@ -180,7 +180,7 @@ def test_the_routine_brings_printed_colours_to_the_asked_ones(tmp_path, ribbons,
               for part, s in (("colorchecker", slice(0, 24)), ("in gamut", slice(24, None)))}
     # how far each ColorChecker colour lies outside this printer's gamut, by the fitted inks:
     # no calibration brings an unreachable colour closer than that
-    from drivers.raster.inks import srgb_grid_linear
+    from fab.ink_model import srgb_grid_linear
     from drivers.raster.inks_file import read_inks_toml
     from fab.colour import delta_e_2000, linear_to_srgb
 

@@ -13,7 +13,8 @@ from drivers.alps.film import RIBBON_TRANSMITTANCE, WHITE_REFLECTANCE, render_re
 from drivers.alps.film_physics import SimulatedRibbons, read_simulated_ribbons, render_reflected_physical
 from drivers.alps.job import AlpsJob, Pass
 from drivers.raster.halftone import blue_noise_threshold
-from drivers.raster.inks import InkModel, demichel_weights, nominal_inks
+from drivers.raster.inks import as_printed, nominal_inks
+from fab.ink_model import InkModel, demichel_weights
 from drivers.raster.separation import expected_reflectance
 from fab.colour import delta_e_2000, linear_to_srgb, srgb_to_linear
 
@@ -144,10 +145,10 @@ def test_as_printed_keeps_reachable_colours_and_maps_white_to_the_underbase():
     m = _measured_like()
     rng = np.random.default_rng(4)
     reachable = to_uint8(linear_to_srgb(m.reflectance(rng.uniform(0.05, 0.95, (300, 3))).astype(np.float32)))
-    back = m.as_printed(reachable)
+    back = as_printed(m, reachable)
     de = delta_e_2000(back / 255.0, reachable / 255.0)
     assert de.mean() < 0.3 and de.max() < 1.5
-    white = m.as_printed(np.array([[255, 255, 255]], np.uint8))[0]
+    white = as_printed(m, np.array([[255, 255, 255]], np.uint8))[0]
     want = to_uint8(linear_to_srgb(m.white().astype(np.float32)))
     assert np.abs(white.astype(int) - want).max() <= 1
 
