@@ -109,10 +109,12 @@ def main(argv=None) -> int:
     ap.add_argument("--straight-on-weight", type=float, default=OptimiseOptions().straight_on_weight)
     ap.add_argument("--out", type=Path)
     ap.add_argument("--figure", type=Path, help="folder for Spot's 40 deg picture")
+    ap.add_argument("--tile", default="borosilicate-4in", help="tile profile (default borosilicate-4in; "
+                                                               "e.g. borosilicate-4in-laminated)")
     args = ap.parse_args(argv)
     options = OptimiseOptions(iterations=args.iterations, coverage=args.coverage,
                               straight_on_weight=args.straight_on_weight)
-    lines = [f"### Optimisation over views ({args.resolution} px, 9 layers, borosilicate-4in, "
+    lines = [f"### Optimisation over views ({args.resolution} px, 9 layers, {args.tile}, "
              f"coverage {args.coverage}, {args.iterations} iterations)", "",
              "| mesh | stack | added 0 / 30 / 40 | p95 0 / 30 / 40 | contrast kept 0 / 30 / 40 | "
              "hue p99 0 / 30 / 40 | cracks % 0 / 30 / 40 | ghosts % 0 / 30 / 40 | salient seams | s |",
@@ -121,7 +123,7 @@ def main(argv=None) -> int:
     for name, path, view in qa.MESHES:
         if name not in args.meshes or not path.is_file():
             continue
-        case = qa.prepare(name, path, view, args.resolution)
+        case = qa.prepare(name, path, view, args.resolution, tile_name=args.tile)
         g = case.geometry
         colour0, _ = qa.corrected(case, qa.options_for(case, "look"))
         base = judged(case, case.alpha, colour0, None)
