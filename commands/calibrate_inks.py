@@ -74,26 +74,24 @@ def _err(step: str, text: str, code: int = 2) -> int:
     return code
 
 
-def _chart_printer(layout: dict, folder: Path):
+def _thermal(printer_id: str, tile_id: str, where: str = ""):
+    """(printer, tile) profiles; ValueError for a printer whose colour is its RIP's."""
     from profiles import load_printer, load_tile
 
-    printer, tile = load_printer(layout["printer"]), load_tile(layout["tile"])
+    printer, tile = load_printer(printer_id), load_tile(tile_id)
     if printer.driver != "alps-rgl":
-        raise ValueError(f"{folder}: printer {printer.id} is a {printer.driver} printer: its RIP owns colour "
-                         "(docs/printers.md says how to hand it an ICC profile)")
+        raise ValueError(f"{where}printer {printer.id} is a {printer.driver} printer: its RIP owns colour "
+                         "(docs/flatbed.md, 'Colour on flatbeds', says how to hand it an ICC profile)")
     return printer, tile
 
 
 def run_chart(args: argparse.Namespace) -> int:
     from calibration.ink_chart import make_ink_chart
     from drivers.raster.inks_file import ink_model_for
-    from profiles import ProfileError, load_printer, load_tile
+    from profiles import ProfileError
 
     try:
-        printer, tile = load_printer(args.printer), load_tile(args.tile)
-        if printer.driver != "alps-rgl":
-            raise ValueError(f"printer {printer.id} is a {printer.driver} printer: its RIP owns colour "
-                             "(docs/printers.md says how to hand it an ICC profile)")
+        printer, tile = _thermal(args.printer, args.tile)
         model, _ = ink_model_for(printer)
         chart = make_ink_chart(printer, tile, tuple(printer.colour_inks), model, seed=args.seed)
     except (ProfileError, ValueError) as exc:
@@ -127,7 +125,7 @@ def run_print(args: argparse.Namespace) -> int:
 
     try:
         layout = _load_chart(args.dir)
-        printer, tile = _chart_printer(layout, Path(args.dir))
+        printer, tile = _thermal(layout["printer"], layout["tile"], f"{args.dir}: ")
         device = args.device or printer.default_uri
         check_device(device)
         rgba, coverage, pitch = chart_tile_layer(layout, tile)

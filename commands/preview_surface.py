@@ -202,7 +202,7 @@ def _as_printed(images, printer_id: str):
         raise ValueError(str(exc)) from None
     if printer.driver != "alps-rgl":
         raise ValueError(f"--printer {printer.id}: a {printer.driver} printer's colour is its RIP's "
-                         "(docs/printers.md): preview it without --printer")
+                         "(docs/flatbed.md, 'Colour on flatbeds'): preview it without --printer")
     model, _ = ink_model_for(printer)
     return _PrintedImages(images, model), describe_inks(printer) + "; the layers are shown as it prints them"
 
