@@ -23,17 +23,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-RIBBONS = '''kind = "simulated-ribbons"
-white_reflectance = [0.88, 0.89, 0.86]
-spread_dots = 0.5
-spread_gain = 1.15
-trap = 0.12
-scatter_dots = 2.0
-[transmittance]
-cyan = [0.08, 0.86, 0.90]
-magenta = [0.84, 0.08, 0.78]
-yellow = [0.93, 0.88, 0.06]
-'''
+RIBBONS = ROOT / "examples" / "simulated-ribbons" / "realistic.toml"
 
 
 def timed(label: str, rows: list, fn):
@@ -64,9 +54,7 @@ def main(argv: list[str] | None = None) -> int:
     inks = tuple(printer.colour_inks)
     rows: list = []
     with tempfile.TemporaryDirectory(prefix="bench_inks_") as work:
-        ribbons_file = Path(work) / "ribbons.toml"
-        ribbons_file.write_text(RIBBONS)
-        ribbons = read_simulated_ribbons(ribbons_file)
+        ribbons = read_simulated_ribbons(RIBBONS)
         chart = timed("chart: layout and picture (281 patches, 2258^2 px)", rows,
                       lambda: make_ink_chart(printer, tile, inks, nominal_inks(inks)))
         rgba, cov, pitch = chart_tile_layer(chart.layout, tile)

@@ -11,6 +11,7 @@ random coverage printed on that printer and read off its film (its own colours, 
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -21,43 +22,12 @@ PRINTER = "alps-md5500"
 TILE = "borosilicate-4in"
 CMY = ("cyan", "magenta", "yellow")
 
-#: Out-of-band absorption 20-35% (the double pass through a dot), dot gain, scattering that
-#: acts as Yule-Nielsen n about 1.7-2, trapping.
-REALISTIC = '''kind = "simulated-ribbons"
-white_reflectance = [0.88, 0.89, 0.86]
-spread_dots = 0.5
-spread_gain = 1.15
-trap = 0.12
-scatter_dots = 2.0
-[transmittance]
-cyan = [0.08, 0.86, 0.90]
-magenta = [0.84, 0.08, 0.78]
-yellow = [0.93, 0.88, 0.06]
-'''
-#: Another printer, with a warm film white, not looked at while the routine was built.
-WARM = '''kind = "simulated-ribbons"
-white_reflectance = [0.90, 0.87, 0.80]
-spread_dots = 0.7
-spread_gain = 1.25
-trap = 0.18
-scatter_dots = 3.0
-[transmittance]
-cyan = [0.10, 0.82, 0.84]
-magenta = [0.80, 0.10, 0.74]
-yellow = [0.92, 0.84, 0.08]
-'''
-#: A harsh printer whose gamut misses several ColorChecker colours (orange by 6 CIEDE2000).
-NARROW = '''kind = "simulated-ribbons"
-white_reflectance = [0.92, 0.90, 0.85]
-spread_dots = 0.9
-spread_gain = 1.35
-trap = 0.25
-scatter_dots = 4.0
-[transmittance]
-cyan = [0.15, 0.78, 0.80]
-magenta = [0.76, 0.15, 0.70]
-yellow = [0.88, 0.80, 0.12]
-'''
+#: Simulated printers' own ribbons (examples/simulated-ribbons/): realistic (out-of-band
+#: absorption 20-35% over the double pass, dot gain, scattering that acts as Yule-Nielsen n about
+#: 1.7-2, trapping); another not looked at while the routine was built (a warm film white,
+#: heavier gain and trapping); a harsh one whose gamut misses several ColorChecker colours.
+RIBBONS = Path(__file__).resolve().parents[2] / "examples" / "simulated-ribbons"
+REALISTIC, WARM, NARROW = "realistic.toml", "warm-white.toml", "narrow-gamut.toml"
 SCAN_DPI = 150
 CELL_PX = 300      # a patch of the test layers: 12.7 mm at 600 dpi
 
@@ -156,8 +126,7 @@ def _errors(tmp_path, asked, inks_file, name):
 def test_the_routine_brings_printed_colours_to_the_asked_ones(tmp_path, ribbons, capsys):
     from calibration.chart import colorchecker_srgb
 
-    inks_file = tmp_path / "printer-inks.toml"
-    inks_file.write_text(ribbons)
+    inks_file = RIBBONS / ribbons
     chart = tmp_path / "chart"
     assert main(["calibrate", "inks", "chart", "--printer", PRINTER, "--tile", TILE, "--out", str(chart)]) == 0
     out, device = _sim(tmp_path, inks_file, "chart-print")
@@ -194,7 +163,7 @@ def test_the_routine_brings_printed_colours_to_the_asked_ones(tmp_path, ribbons,
     mean, p95 = report["in gamut"]["after"]
     assert mean <= 1.5 and p95 <= 3.5, report
     mean, p95 = report["colorchecker"]["after"]
-    if ribbons is NARROW:   # its p95 is its gamut's: the colours it can reach must meet the bound
+    if ribbons == NARROW:   # its p95 is its gamut's: the colours it can reach must meet the bound
         assert mean <= 1.5, report
         mean, p95 = report["colorchecker inside its gamut"]["after"]
         assert inside.sum() >= 12

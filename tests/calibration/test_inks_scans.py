@@ -5,6 +5,7 @@ nothing written; and the readers of the routine's files fuzzed."""
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -13,17 +14,7 @@ from commands import main
 
 PRINTER = "alps-md5500"
 TILE = "borosilicate-4in"
-RIBBONS = '''kind = "simulated-ribbons"
-white_reflectance = [0.88, 0.89, 0.86]
-spread_dots = 0.5
-spread_gain = 1.15
-trap = 0.12
-scatter_dots = 2.0
-[transmittance]
-cyan = [0.08, 0.86, 0.90]
-magenta = [0.84, 0.08, 0.78]
-yellow = [0.93, 0.88, 0.06]
-'''
+RIBBONS = Path(__file__).resolve().parents[2] / "examples" / "simulated-ribbons" / "realistic.toml"
 
 
 @pytest.fixture(autouse=True)
@@ -37,8 +28,7 @@ def printed(tmp_path_factory):
     from PIL import Image
 
     base = tmp_path_factory.mktemp("inkscan")
-    inks = base / "ribbons.toml"
-    inks.write_text(RIBBONS)
+    inks = RIBBONS
     chart, out = base / "chart", base / "sim"
     assert main(["calibrate", "inks", "chart", "--printer", PRINTER, "--tile", TILE, "--out", str(chart)]) == 0
     assert main(["calibrate", "inks", "print", str(chart), "--device",
