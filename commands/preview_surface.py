@@ -171,6 +171,30 @@ def _sheet_header(stack, medium, room) -> str:
             f"background {','.join(f'{v:.2g}' for v in room.background.tolist())} (linear)")
 
 
+#: Contrast kept (L* spread of the look over the albedo's) below which an oblique view is washed out.
+WASHED_OUT = 0.4
+
+
+def veil_note(rows: list[dict], assembly: str | None) -> str | None:
+    """A note when air-gapped tiles wash the oblique views out: the view keeping the least
+    contrast at 30 deg or more, if under :data:`WASHED_OUT` (None otherwise, and for laminated
+    or unrecorded assemblies). The faces of the air gaps veil the deeper layers; laminating the
+    tiles removes most of it (docs/quality_optimise.md, "The laminated assembly")."""
+    if not assembly or not assembly.startswith("air-gap"):
+        return None
+    kept = [(r["look"]["contrast_kept"], r) for r in rows
+            if r.get("look") and r["look"].get("contrast_kept") is not None and r.get("theta_deg", 0) >= 30]
+    if not kept:
+        return None
+    worst, row = min(kept, key=lambda item: item[0])
+    if worst >= WASHED_OUT:
+        return None
+    return (f"note: at {row['theta_deg']:.0f} deg ({row['view']}) the look keeps {100 * worst:.0f}% of the object's "
+            "contrast: the faces of the air gaps between the tiles veil the deeper layers. Laminated tiles "
+            "(bonded with an index-matched adhesive, e.g. borosilicate-4in-laminated) avoid most of it: on Spot "
+            "at 30 deg the added error was 0.43x the air-gapped stack's (docs/quality_optimise.md)")
+
+
 class _PrintedImages:
     """Layer images as a printer's inks print them, each made when it is asked for."""
 
@@ -362,6 +386,9 @@ def run_surface(args: argparse.Namespace, stack, folder: Path, views) -> int:
         return 1
     print(f"look through {_tile_name(stack)}: {medium.label()}")
     print(_table(rows, mesh is not None))
+    veil = veil_note(rows, medium.assembly)
+    if veil:
+        print(veil)
     print(f"wrote {len(views)} views, contact_sheet.png and scores.json to {out}"
           + ("; open stack.html in a browser to turn the stack in 3D" if getattr(args, "html", True) else ""))
     return 0

@@ -391,3 +391,17 @@ def test_a_mid_grey_stack_keeps_far_less_contrast(spot_stack, tmp_path, capsys):
         assert r["look"]["contrast_kept"] > 0.4
         assert g["look"]["contrast_kept"] < 0.5 * r["look"]["contrast_kept"]
         assert g["look"]["ssim_lightness"] < r["look"]["ssim_lightness"]
+
+
+def test_washed_out_oblique_views_of_air_gapped_tiles_get_a_note():
+    from commands.preview_surface import veil_note
+
+    def row(theta, kept):
+        return {"view": f"view_t{theta:02d}", "theta_deg": float(theta), "look": {"contrast_kept": kept}}
+
+    rows = [row(0, 0.9), row(30, 0.55), row(40, 0.33), row(40, 0.5)]
+    note = veil_note(rows, "air-gap")
+    assert note and "33%" in note and "40 deg" in note and "air gaps" in note
+    assert veil_note(rows, "laminated") is None and veil_note(rows, None) is None
+    assert veil_note([row(0, 0.2), row(40, 0.45)], "air-gap") is None       # straight on does not count
+    assert veil_note([row(40, None)], "air-gap") is None
