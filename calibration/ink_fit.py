@@ -29,7 +29,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from fab.ink_model import InkModel
-from fab.colour import delta_e_2000_lab, SRGB_TO_XYZ, xyz_to_lab
+from fab.colour import delta_e_2000_lab, linear_to_lab
 
 __all__ = ["InkFit", "fit_inks", "InkFitError", "HOLDOUT_FRACTION"]
 
@@ -67,10 +67,6 @@ class InkFit:
     predicted: np.ndarray
     errors: np.ndarray
     stats: dict
-
-
-def _lab(linear: np.ndarray) -> np.ndarray:
-    return xyz_to_lab(np.maximum(np.asarray(linear, np.float64), 0.0) @ SRGB_TO_XYZ.T)
 
 
 def _holdout(roles: np.ndarray, seed: int) -> np.ndarray:
@@ -167,7 +163,7 @@ def fit_inks(layout: dict, measured_linear: np.ndarray, *, seed: int = 0, source
     holdout = _holdout(roles, seed) & seen
     train = seen & ~holdout
     prim = _primaries(cov[train], y[train], roles[train], len(inks))
-    lab = _lab(y)
+    lab = linear_to_lab(y)
     grid_train = train & (roles == "grid")
 
     def model_at(n: float) -> InkModel:
@@ -176,7 +172,7 @@ def fit_inks(layout: dict, measured_linear: np.ndarray, *, seed: int = 0, source
 
     def score(n: float) -> float:
         m = model_at(n)
-        return float(np.mean(delta_e_2000_lab(_lab(m.reflectance(cov[grid_train])), lab[grid_train])))
+        return float(np.mean(delta_e_2000_lab(linear_to_lab(m.reflectance(cov[grid_train])), lab[grid_train])))
 
     scores = [score(n) for n in N_GRID]
     i = int(np.argmin(scores))
@@ -198,7 +194,7 @@ def fit_inks(layout: dict, measured_linear: np.ndarray, *, seed: int = 0, source
     model = _with_correction(model_at(best_n), cov[train], y[train])
     predicted = model.reflectance(cov)
     errors = np.full(len(patches), np.nan)
-    errors[seen] = delta_e_2000_lab(_lab(predicted[seen]), lab[seen])
+    errors[seen] = delta_e_2000_lab(linear_to_lab(predicted[seen]), lab[seen])
     held = errors[holdout]
     stats = {"dE00_mean": float(np.mean(held)), "dE00_median": float(np.median(held)),
              "dE00_p95": float(np.percentile(held, 95)), "dE00_max": float(np.max(held)),

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 __all__ = ["srgb_to_linear", "linear_to_srgb", "linear_to_srgb_in_place", "to_uint8", "from_uint8",
-           "delta_e_2000", "srgb8_to_linear", "srgb_to_lab", "xyz_to_lab", "delta_e_2000_lab", "SRGB_TO_XYZ",
+           "delta_e_2000", "srgb8_to_linear", "srgb_decode_exact", "linear_to_lab", "srgb_to_lab", "xyz_to_lab", "delta_e_2000_lab", "SRGB_TO_XYZ",
            "D65_WHITE_XYZ"]
 
 
@@ -114,16 +114,27 @@ SRGB_TO_XYZ = np.array([[0.4124, 0.3576, 0.1805],
 D65_WHITE_XYZ = np.array([0.3127 / 0.3290, 1.0, (1.0 - 0.3127 - 0.3290) / 0.3290])
 
 
+def srgb_decode_exact(srgb: np.ndarray) -> np.ndarray:
+    """The exact sRGB decoding (float64, not :func:`srgb_to_linear`'s float32) of encoded
+    values (...)."""
+    c = np.asarray(srgb, np.float64)
+    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
+
+
+def linear_to_lab(linear: np.ndarray) -> np.ndarray:
+    """CIE L*a*b* (D65) of linear sRGB-primaries colours (..., 3) (negative values taken as 0),
+    float64."""
+    return xyz_to_lab(np.maximum(np.asarray(linear, np.float64), 0.0) @ SRGB_TO_XYZ.T)
+
+
 def srgb_to_lab(srgb: np.ndarray) -> np.ndarray:
     """CIE L*a*b* (D65) of sRGB-encoded colours in [0, 1], (..., 3) -> (..., 3) float64.
 
-    The decoding is the exact piecewise curve (not :func:`srgb_to_linear`'s float32), then
-    :data:`SRGB_TO_XYZ` and CIE 1976 Lab with the CIE's exact constants (216/24389, 24389/27);
-    the tests check it against colour-science's ``XYZ_to_Lab(sRGB_to_XYZ(.))``.
+    :func:`srgb_decode_exact`, then :data:`SRGB_TO_XYZ` and CIE 1976 Lab with the CIE's exact
+    constants (216/24389, 24389/27); the tests check it against colour-science's
+    ``XYZ_to_Lab(sRGB_to_XYZ(.))``.
     """
-    c = np.asarray(srgb, np.float64)
-    linear = np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)
-    return xyz_to_lab(linear @ SRGB_TO_XYZ.T)
+    return linear_to_lab(srgb_decode_exact(srgb))
 
 
 def xyz_to_lab(xyz: np.ndarray) -> np.ndarray:

@@ -33,7 +33,9 @@ from functools import cached_property
 
 import numpy as np
 
-__all__ = ["InkModel", "demichel_weights", "bernstein_basis", "srgb_grid_linear", "IDENTITY_GAIN_KNOTS"]
+from fab.colour import linear_to_lab, srgb_decode_exact
+
+__all__ = ["InkModel", "demichel_weights", "bernstein_basis", "IDENTITY_GAIN_KNOTS"]
 
 #: Coverage knots of an identity dot-gain curve.
 IDENTITY_GAIN_KNOTS = (0.0, 1.0)
@@ -167,7 +169,7 @@ class InkModel:
 
         axis = np.linspace(0.0, 1.0, INVERSE_GRID)
         grid = np.stack(np.meshgrid(axis, axis, axis, indexing="ij"), -1).reshape(-1, 3)
-        cov = self.solve(srgb_grid_linear(grid))
+        cov = self.solve(srgb_decode_exact(grid))
         return RegularGridInterpolator((axis, axis, axis), cov.reshape(INVERSE_GRID, INVERSE_GRID,
                                                                        INVERSE_GRID, self.n_inks))
 
@@ -182,13 +184,11 @@ class InkModel:
             raise ValueError(f"separation of a measured ink model needs 3 inks, got {self.n_inks}")
         x = np.clip(np.asarray(srgb, np.float64), 0.0, 1.0)
         flat = x.reshape(-1, 3)
-        out = self.solve(srgb_grid_linear(flat)) if len(flat) <= DIRECT_SOLVES else self._inverse(flat)
+        out = self.solve(srgb_decode_exact(flat)) if len(flat) <= DIRECT_SOLVES else self._inverse(flat)
         return np.clip(out, 0.0, 1.0).reshape(x.shape[:-1] + (self.n_inks,))
 
     def _lab(self, coverage: np.ndarray) -> np.ndarray:
-        from fab.colour import SRGB_TO_XYZ, xyz_to_lab
-
-        return xyz_to_lab(np.maximum(self.reflectance(coverage), 0.0) @ SRGB_TO_XYZ.T)
+        return linear_to_lab(self.reflectance(coverage))
 
     @cached_property
     def _starts(self):
@@ -206,11 +206,9 @@ class InkModel:
         saturates makes the model flat near full cover, where a start from the complement
         stalls) and runs Levenberg-Marquardt steps with a numerical Jacobian, projected on
         [0, 1], a step taken only when it lowers the error."""
-        from fab.colour import SRGB_TO_XYZ, xyz_to_lab
-
         if self.n_inks != 3:
             raise ValueError(f"solving a measured ink model needs 3 inks, got {self.n_inks}")
-        target = xyz_to_lab(np.asarray(linear, np.float64) @ SRGB_TO_XYZ.T)
+        target = linear_to_lab(linear)
         grid, tree = self._starts
         a = grid[tree.query(target)[1]].copy()
         f = self._lab(a)
@@ -237,9 +235,3 @@ class InkModel:
             if np.all(~better & (lam > 1e6)) or np.max(err) < 1e-10:
                 break
         return a
-
-
-def srgb_grid_linear(srgb: np.ndarray) -> np.ndarray:
-    """Exact sRGB decoding (float64) of encoded values (..., 3)."""
-    c = np.asarray(srgb, np.float64)
-    return np.where(c <= 0.04045, c / 12.92, ((c + 0.055) / 1.055) ** 2.4)

@@ -149,12 +149,12 @@ def test_the_routine_brings_printed_colours_to_the_asked_ones(tmp_path, ribbons,
               for part, s in (("colorchecker", slice(0, 24)), ("in gamut", slice(24, None)))}
     # how far each ColorChecker colour lies outside this printer's gamut, by the fitted inks:
     # no calibration brings an unreachable colour closer than that
-    from fab.ink_model import srgb_grid_linear
+    from fab.colour import srgb_decode_exact
     from drivers.raster.inks_file import read_inks_toml
     from fab.colour import delta_e_2000, linear_to_srgb
 
     model = read_inks_toml(result / "inks.toml").model
-    reach = model.reflectance(model.solve(srgb_grid_linear(asked[:24])))
+    reach = model.reflectance(model.solve(srgb_decode_exact(asked[:24])))
     outside = delta_e_2000(linear_to_srgb(reach.astype(np.float32)), asked[:24])
     inside = outside < 0.5
     report["colorchecker inside its gamut"] = {"n": int(inside.sum()), "after": [
